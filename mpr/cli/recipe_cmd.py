@@ -1,0 +1,3 @@
+"""``mpr recipe show|check``."""
+
+from __future__ import annotations

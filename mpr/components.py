@@ -1,0 +1,128 @@
+"""Base classes of the component kinds that are not plain ``torch.nn.Module`` subclasses.
+
+Encoders, fusers, aggregators and losses are ``torch.nn.Module`` subclasses following the
+contracts in ``docs/architecture.md``; representations, datasets, augmentations, synthesizers
+and converters derive from the classes here.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .frames import Frame, PointCloud, PolarScan, SensorData, rotate_sensor_data
+
+if TYPE_CHECKING:  # pragma: no cover
+    import torch
+
+    from .data.split import Split
+
+
+class Representation(abc.ABC):
+    """Turns one sensor's data into a C x H x W float32 image."""
+
+    #: The sensor data types this representation renders.
+    accepts: tuple[type, ...] = (PointCloud, PolarScan)
+
+    @property
+    @abc.abstractmethod
+    def output_shape(self) -> tuple[int, int, int]:
+        """(channels, height, width) of every rendered image."""
+
+    @abc.abstractmethod
+    def render(self, data: SensorData) -> np.ndarray:
+        """Render one sensor entry."""
+
+    @property
+    def rotation_step(self) -> float | None:
+        """Radians per column when a yaw rotation is a circular column shift, else None."""
+        return None
+
+    def rotate_image(self, image: torch.Tensor, angle: float) -> torch.Tensor:
+        """The image of the same data seen by a sensor turned by ``angle`` radians."""
+        raise NotImplementedError(f"{type(self).__name__} has no image rotation action")
+
+    def render_rotated(self, data: SensorData, angle: float) -> np.ndarray:
+        """Render ``data`` as seen by a sensor turned by ``angle`` (honest for any grid)."""
+        return self.render(rotate_sensor_data(data, angle))
+
+    def settings_key(self) -> dict[str, Any]:
+        """Everything that changes the rendered output (used in cache keys)."""
+        return {k: v for k, v in vars(self).items() if not k.startswith("_")}
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A frame or file a dataset left out, and why."""
+
+    item: str
+    reason: str
+
+
+class Dataset(abc.ABC):
+    """Reads one dataset's files as distributed and yields frames."""
+
+    @abc.abstractmethod
+    def check(self) -> None:
+        """Raise ``DatasetError`` (with the expected layout) if the root is unusable."""
+
+    @property
+    @abc.abstractmethod
+    def sensors(self) -> dict[str, str]:
+        """Sensor name -> "points" | "polar_scan"."""
+
+    @abc.abstractmethod
+    def split(self) -> Split:
+        """The split of this dataset's configured protocol."""
+
+    @abc.abstractmethod
+    def load(self, frame_id: str) -> Frame:
+        """Read one frame with all its sensors."""
+
+    @property
+    def skipped(self) -> list[Skipped]:
+        """Frames or files left out so far (``on_error: skip``, missing sync, ...)."""
+        return []
+
+
+class Augmentation(abc.ABC):
+    """Changes a frame's raw sensor data (weather, jitter); never mutates its input."""
+
+    @abc.abstractmethod
+    def __call__(self, frame: Frame, rng: np.random.Generator) -> Frame:
+        """The augmented copy of ``frame``."""
+
+
+ProgressCallback = Callable[[int, int], None]
+"""Called with (done, total) as long work advances."""
+
+
+class Synthesizer(abc.ABC):
+    """Generates a dataset on disk in a real dataset format."""
+
+    presets: tuple[str, ...] = ()
+    formats: tuple[str, ...] = ()
+
+    @abc.abstractmethod
+    def generate(
+        self,
+        out: Path,
+        preset: str,
+        seed: int,
+        format: str,
+        progress: ProgressCallback | None = None,
+    ) -> Path:
+        """Write the dataset under ``out`` and return its root."""
+
+
+class Converter(abc.ABC):
+    """Turns a foreign checkpoint into an mpr checkpoint."""
+
+    @abc.abstractmethod
+    def convert(self, src: Path, out: Path) -> Path:
+        """Read ``src`` and write an mpr checkpoint to ``out``."""
