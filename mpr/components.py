@@ -124,5 +124,6 @@ class Converter(abc.ABC):
     """Turns a foreign checkpoint into an mpr checkpoint."""
 
     @abc.abstractmethod
-    def convert(self, src: Path, out: Path) -> Path:
-        """Read ``src`` and write an mpr checkpoint to ``out``."""
+    def convert(self, src: Path, out: Path, recipe: dict[str, Any] | None = None) -> Path:
+        """Read ``src`` and write an mpr checkpoint to ``out`` (for ``recipe``'s model, or the
+        converter's own architecture when None)."""
