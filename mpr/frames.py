@@ -70,7 +70,7 @@ class PolarScan:
         self.azimuths = az
 
 
-SensorData = Union[PointCloud, PolarScan]
+SensorData = Union[PointCloud, PolarScan]  # noqa: UP007 (runtime alias on 3.10)
 
 
 @dataclass

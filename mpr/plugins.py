@@ -47,6 +47,10 @@ class PluginError:
         return {"name": self.name, "distribution": self.distribution, "error": self.error}
 
 
+def _plugin_error(name: str, dist: str, exc: BaseException) -> PluginError:
+    return PluginError(name, dist, f"{type(exc).__name__}: {exc}", traceback.format_exc())
+
+
 def disabled_from_env() -> set[str]:
     raw = os.environ.get(DISABLE_ENV, "")
     return {p.strip() for p in raw.split(",") if p.strip()}
@@ -85,9 +89,7 @@ class PluginSystem:
                 module = ep.load()
                 self.manager.register(module, name=ep.name)
             except Exception as exc:  # a broken plugin must not stop the others
-                self.errors.append(
-                    PluginError(ep.name, dist, f"{type(exc).__name__}: {exc}", traceback.format_exc())
-                )
+                self.errors.append(_plugin_error(ep.name, dist, exc))
                 continue
             impls = [
                 i
@@ -98,9 +100,7 @@ class PluginSystem:
                 for impl in impls:
                     impl.function(registries=self.registries.scoped(ep.name))
             except Exception as exc:
-                self.errors.append(
-                    PluginError(ep.name, dist, f"{type(exc).__name__}: {exc}", traceback.format_exc())
-                )
+                self.errors.append(_plugin_error(ep.name, dist, exc))
             self.plugins.append(
                 PluginInfo(ep.name, dist, version, self.registries.components_of(ep.name))
             )

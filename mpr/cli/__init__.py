@@ -3,20 +3,19 @@
 from __future__ import annotations
 
 import os
-from typing import Optional
 
 import typer
 
 from ..plugins import DISABLE_ENV
-from .apps import app
 
 # Command modules attach their commands to the apps on import.
-from . import plugins_cmd, recipe_cmd  # noqa: E402,F401,I001
+from . import plugins_cmd, recipe_cmd  # noqa: F401
+from .apps import app
 
 
 @app.callback()
 def _root(
-    disable_plugins: Optional[str] = typer.Option(  # noqa: UP007 (typer needs Optional)
+    disable_plugins: str | None = typer.Option(
         None,
         "--disable-plugins",
         help=f"Comma-separated plugin names to disable (also ${DISABLE_ENV}).",
