@@ -1,0 +1,409 @@
+"""MLflow tracking of one run: params from the resolved recipe, metrics, artifacts, tags.
+
+Where runs go (first that is set wins): the ``uri`` argument, the recipe's ``tracking.uri``,
+``$MLFLOW_TRACKING_URI``, then ``sqlite:///mlflow.db`` in the working directory. The
+experiment is ``tracking.experiment``, else the recipe's ``name``.
+
+A run never stays RUNNING: leaving the ``with`` block ends it FINISHED, KILLED (Ctrl-C,
+SIGTERM) or FAILED (any other exception); an ``atexit`` hook ends runs nobody ended (FINISHED
+after a clean exit, KILLED / FAILED after an unhandled interrupt / exception). SIGTERM is turned
+into :class:`Terminated` (a ``KeyboardInterrupt``) while a run is open, so clean-up code runs.
+A SIGKILL cannot be caught: such a run shows RUNNING until someone ends it.
+
+mlflow is imported lazily (only when a run starts) to keep the CLI quick.
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import weakref
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from types import FrameType, TracebackType
+from typing import TYPE_CHECKING, Any
+
+from .errors import MprError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from mlflow.tracking import MlflowClient
+
+DEFAULT_URI = "sqlite:///mlflow.db"
+URI_ENV = "MLFLOW_TRACKING_URI"
+STATUSES = ("FINISHED", "FAILED", "KILLED")
+
+_KEY_BAD = re.compile(r"[^A-Za-z0-9_\-. /]")
+
+
+class TrackingError(MprError):
+    """The tracking server or store cannot be used."""
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread when the process receives SIGTERM during a run."""
+
+
+def resolve_uri(recipe_data: Mapping[str, Any] | None = None, uri: str | None = None) -> str:
+    """The tracking URI: ``uri`` > recipe ``tracking.uri`` > ``$MLFLOW_TRACKING_URI`` > default."""
+    if uri:
+        return uri
+    section = (recipe_data or {}).get("tracking") or {}
+    if section.get("uri"):
+        return str(section["uri"])
+    return os.environ.get(URI_ENV) or DEFAULT_URI
+
+
+def experiment_name(recipe_data: Mapping[str, Any], experiment: str | None = None) -> str:
+    """The experiment: ``experiment`` > recipe ``tracking.experiment`` > recipe ``name``."""
+    if experiment:
+        return experiment
+    section = recipe_data.get("tracking") or {}
+    name = section.get("experiment") or recipe_data.get("name")
+    if not name:
+        raise TrackingError(
+            "the recipe has neither 'tracking.experiment' nor 'name'; set one to name the "
+            "MLflow experiment"
+        )
+    return str(name)
+
+
+def clean_key(key: str) -> str:
+    """A key MLflow accepts (letters, digits, ``_ - . /`` and spaces; 250 characters)."""
+    from mlflow.utils.validation import MAX_ENTITY_KEY_LENGTH
+
+    return _KEY_BAD.sub("_", key)[:MAX_ENTITY_KEY_LENGTH]
+
+
+def _param_value(value: Any) -> str:
+    if isinstance(value, (list, tuple, dict)):
+        return json.dumps(value, default=str)
+    return str(value)
+
+
+def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
+    """Nested recipe sections as dotted keys; lists of mappings get index keys
+    (``losses.0.name``), other lists are JSON strings."""
+    out: dict[str, str] = {}
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, Mapping) and value:
+            out.update(flatten(value, dotted + "."))
+        elif isinstance(value, (list, tuple)) and any(isinstance(v, Mapping) for v in value):
+            out.update(flatten({str(i): v for i, v in enumerate(value)}, dotted + "."))
+        else:
+            out[dotted] = _param_value(value)
+    return out
+
+
+def recipe_params(recipe_data: Mapping[str, Any]) -> dict[str, str]:
+    """The recipe flattened to MLflow params; values longer than MLflow allows are truncated
+    (ending in ``...``)."""
+    from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
+
+    limit = int(MAX_PARAM_VAL_LENGTH)
+    params: dict[str, str] = {}
+    for key, value in flatten(recipe_data).items():
+        if len(value) > limit:
+            value = value[: limit - 3] + "..."
+        params[clean_key(key)] = value
+    return params
+
+
+def git_commit(cwd: str | Path | None = None) -> str | None:
+    """``git rev-parse HEAD`` of the working directory, or None outside a repository."""
+    try:
+        done = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = done.stdout.strip()
+    return commit if done.returncode == 0 and commit else None
+
+
+def version_tags() -> dict[str, str]:
+    """mpr version, every loaded plugin's version and the git commit (when known)."""
+    from . import __version__
+    from .plugins import get_plugin_system
+
+    tags = {"mpr.version": __version__}
+    for plugin in get_plugin_system().plugins:
+        tags[clean_key(f"mpr.plugin.{plugin.name}")] = plugin.version
+    commit = git_commit()
+    if commit:
+        tags["mpr.git_commit"] = commit
+        tags["mlflow.source.git.commit"] = commit
+    return tags
+
+
+def _chunks(items: list[Any], size: int) -> Iterator[list[Any]]:
+    for start in range(0, len(items), size):
+        yield items[start : start + size]
+
+
+def _artifact_root(uri: str) -> str | None:
+    """For a sqlite store, artifacts go next to the database (``mlartifacts/``) rather than
+    into whatever directory the process happens to run in."""
+    if not uri.startswith("sqlite:///"):
+        return None
+    db = Path(uri[len("sqlite:///") :])
+    return (db.resolve().parent / "mlartifacts").as_uri()
+
+
+def get_client(uri: str) -> MlflowClient:
+    """An MLflow client for ``uri`` (creating a sqlite database's directory if needed)."""
+    from mlflow.tracking import MlflowClient
+
+    if uri.startswith("sqlite:///"):
+        Path(uri[len("sqlite:///") :]).resolve().parent.mkdir(parents=True, exist_ok=True)
+    try:
+        return MlflowClient(tracking_uri=uri)
+    except Exception as exc:
+        raise TrackingError(f"cannot open MLflow tracking store {uri!r}: {exc}") from exc
+
+
+class Tracker:
+    """One MLflow run as a context manager.
+
+    ``run_id`` resumes an existing run (its params are kept; new keys are added).
+    With ``enabled=False`` (or recipe ``tracking.enabled: false``) every method does nothing
+    and ``run_id`` is None, so callers need no branches.
+    """
+
+    def __init__(
+        self,
+        recipe_data: Mapping[str, Any],
+        *,
+        uri: str | None = None,
+        experiment: str | None = None,
+        run_id: str | None = None,
+        run_name: str | None = None,
+        enabled: bool = True,
+        tags: Mapping[str, str] | None = None,
+    ) -> None:
+        section = recipe_data.get("tracking") or {}
+        self.recipe_data = recipe_data
+        self.enabled = bool(enabled and section.get("enabled", True))
+        self.uri = resolve_uri(recipe_data, uri)
+        self.experiment = experiment_name(recipe_data, experiment) if self.enabled else None
+        self.run_id: str | None = run_id
+        self.run_name = run_name
+        self.extra_tags = dict(tags or {})
+        self.status: str | None = None
+        self._client: MlflowClient | None = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+    @property
+    def active(self) -> bool:
+        return self._client is not None and self.status is None
+
+    def start(self) -> Tracker:
+        """Create (or resume) the run and log the recipe as params, tags and ``recipe.yaml``."""
+        if not self.enabled or self.active:
+            return self
+        client = get_client(self.uri)
+        try:
+            exp = client.get_experiment_by_name(self.experiment)
+            if exp is None:
+                exp_id = client.create_experiment(
+                    self.experiment, artifact_location=_artifact_root(self.uri)
+                )
+            else:
+                exp_id = exp.experiment_id
+            existing: dict[str, str] = {}
+            if self.run_id is None:
+                run = client.create_run(exp_id, run_name=self.run_name)
+                self.run_id = run.info.run_id
+            else:
+                run = client.get_run(self.run_id)
+                existing = dict(run.data.params)
+                client.update_run(self.run_id, status="RUNNING")
+        except MprError:
+            raise
+        except Exception as exc:
+            raise TrackingError(f"MLflow ({self.uri}): cannot start a run: {exc}") from exc
+        self._client = client
+        self.status = None
+        _register(self)
+        params = {k: v for k, v in recipe_params(self.recipe_data).items() if k not in existing}
+        self.log_params(params)
+        tags = {**version_tags(), **self.extra_tags}
+        if self.recipe_data.get("name"):
+            tags.setdefault("mpr.recipe", str(self.recipe_data["name"]))
+        self.set_tags(tags)
+        self.log_dict(dict(self.recipe_data), "recipe.yaml")
+        return self
+
+    def end(self, status: str = "FINISHED") -> None:
+        """Mark the run FINISHED, FAILED or KILLED (once; later calls do nothing)."""
+        if status not in STATUSES:
+            raise ValueError(f"status must be one of {', '.join(STATUSES)}, got {status!r}")
+        if not self.active:
+            return
+        assert self._client is not None and self.run_id is not None
+        self.status = status
+        _unregister(self)
+        self._client.set_terminated(self.run_id, status=status)
+
+    def __enter__(self) -> Tracker:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.end(status_for(exc))
+
+    # -- logging ---------------------------------------------------------------------------
+    def _require(self) -> MlflowClient | None:
+        if not self.enabled:
+            return None
+        if not self.active:
+            raise TrackingError("the tracker has no open run: use it as a context manager")
+        return self._client
+
+    def log_params(self, params: Mapping[str, Any]) -> None:
+        """Params in batches of ``MAX_PARAMS_TAGS_PER_BATCH`` (values truncated to the limit)."""
+        client = self._require()
+        if client is None or not params:
+            return
+        from mlflow.entities import Param
+        from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
+
+        limit = int(MAX_PARAM_VAL_LENGTH)
+        items = []
+        for k, v in params.items():
+            text = _param_value(v)
+            if len(text) > limit:
+                text = text[: limit - 3] + "..."
+            items.append(Param(clean_key(k), text))
+        for chunk in _chunks(items, int(MAX_PARAMS_TAGS_PER_BATCH)):
+            client.log_batch(self.run_id, params=chunk)
+
+    def log_metrics(self, metrics: Mapping[str, float], step: int | None = None) -> None:
+        """Numeric metrics (non-finite values are logged as MLflow stores them)."""
+        client = self._require()
+        if client is None or not metrics:
+            return
+        import time
+
+        from mlflow.entities import Metric
+        from mlflow.utils.validation import MAX_METRICS_PER_BATCH
+
+        now = int(time.time() * 1000)
+        items = [Metric(clean_key(k), float(v), now, int(step or 0)) for k, v in metrics.items()]
+        for chunk in _chunks(items, int(MAX_METRICS_PER_BATCH)):
+            client.log_batch(self.run_id, metrics=chunk)
+
+    def set_tag(self, key: str, value: Any) -> None:
+        self.set_tags({key: value})
+
+    def set_tags(self, tags: Mapping[str, Any]) -> None:
+        client = self._require()
+        if client is None or not tags:
+            return
+        from mlflow.entities import RunTag
+        from mlflow.utils.validation import MAX_PARAMS_TAGS_PER_BATCH, MAX_TAG_VAL_LENGTH
+
+        items = [RunTag(clean_key(k), str(v)[: int(MAX_TAG_VAL_LENGTH)]) for k, v in tags.items()]
+        for chunk in _chunks(items, int(MAX_PARAMS_TAGS_PER_BATCH)):
+            client.log_batch(self.run_id, tags=chunk)
+
+    def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
+        """Copy a local file (or directory) into the run's artifacts."""
+        client = self._require()
+        if client is None:
+            return
+        path = Path(path)
+        if not path.exists():
+            raise TrackingError(f"{path}: no such file to log as an artifact")
+        if path.is_dir():
+            client.log_artifacts(self.run_id, str(path), artifact_path)
+        else:
+            client.log_artifact(self.run_id, str(path), artifact_path)
+
+    def log_dict(self, data: Mapping[str, Any], artifact_file: str) -> None:
+        """A mapping as a JSON or YAML artifact (chosen by the file's extension)."""
+        client = self._require()
+        if client is None:
+            return
+        client.log_dict(self.run_id, _plain(data), artifact_file)
+
+
+def _plain(value: Any) -> Any:
+    """Mappings and sequences as dicts and lists (for YAML/JSON dumping)."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def status_for(exc: BaseException | None) -> str:
+    """FINISHED without an exception (or on ``sys.exit(0)``), KILLED for an interrupt or
+    SIGTERM, FAILED otherwise."""
+    if exc is None:
+        return "FINISHED"
+    if isinstance(exc, KeyboardInterrupt):
+        return "KILLED"
+    if isinstance(exc, SystemExit) and exc.code in (None, 0):
+        return "FINISHED"
+    return "FAILED"
+
+
+# -- safety net: atexit, sys.excepthook and SIGTERM -------------------------------------------
+_OPEN: weakref.WeakSet[Tracker] = weakref.WeakSet()
+_STATE: dict[str, Any] = {"installed": False, "exc": None, "prev_term": None}
+
+
+def _register(tracker: Tracker) -> None:
+    _OPEN.add(tracker)
+    if not _STATE["installed"]:
+        _STATE["installed"] = True
+        atexit.register(_end_open_runs)
+        previous_hook = sys.excepthook
+
+        def hook(exc_type: type[BaseException], exc: BaseException, tb: Any) -> None:
+            _STATE["exc"] = exc
+            previous_hook(exc_type, exc, tb)
+
+        sys.excepthook = hook
+    if threading.current_thread() is threading.main_thread() and _STATE["prev_term"] is None:
+        try:
+            _STATE["prev_term"] = signal.signal(signal.SIGTERM, _on_sigterm)
+        except (ValueError, OSError):  # not allowed here (embedded interpreters)
+            _STATE["prev_term"] = None
+
+
+def _unregister(tracker: Tracker) -> None:
+    _OPEN.discard(tracker)
+    prev = _STATE["prev_term"]
+    if not _OPEN and prev is not None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, prev)
+        _STATE["prev_term"] = None
+
+
+def _on_sigterm(signum: int, frame: FrameType | None) -> None:
+    raise Terminated(f"received signal {signum}")
+
+
+def _end_open_runs() -> None:
+    status = status_for(_STATE["exc"])
+    for tracker in list(_OPEN):
+        try:
+            tracker.end(status)
+        except Exception:  # the store may be gone at exit; nothing more can be done
+            continue
