@@ -1,0 +1,1 @@
+"""Evaluation: retrieval, metrics, plots and reports (``mpr eval``)."""
