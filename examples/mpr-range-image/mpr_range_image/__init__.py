@@ -1,0 +1,1 @@
+"""An example third-party mpr plugin: a spherical range-image representation."""

@@ -1,0 +1,5 @@
+"""``python -m mpr``: the same as the ``mpr`` command."""
+
+from mpr.cli import main
+
+main()

@@ -1,0 +1,65 @@
+"""Model assembly works for any number of sensors and branches, with no sensor named."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+from core_toys import toy_recipe, toy_registries
+
+from mpr.errors import RecipeError
+from mpr.model import build_model, dummy_inputs
+
+
+def test_three_sensors_three_branches() -> None:
+    reg = toy_registries()
+    recipe = toy_recipe()
+    model = build_model(recipe, reg)
+    assert model.sensors == ["a", "b", "c"]
+    assert set(model.fusers) == {"ab", "abc"} and set(model.aggregators) == {"ab", "c", "abc"}
+    # fusers and aggregators were told the shapes of what they receive
+    assert model.fusers["ab"].in_shapes == [(4, 4, 8), (3, 4, 8)]
+    assert model.aggregators["ab"].in_shape == (7, 4, 8)
+    out = model(dummy_inputs(recipe, batch=3, registries=reg))
+    assert out["ab"].shape == (3, 6) and out["c"].shape == (3, 5) and out["abc"].shape == (3, 4)
+    assert out["descriptor"].shape == (3, 11)
+    inputs = {k: torch.randn_like(v) for k, v in dummy_inputs(recipe, 2, reg).items()}
+    out = model(inputs)
+    for branch in ("ab", "c", "abc"):
+        assert torch.allclose(out[branch].norm(dim=1), torch.ones(2), atol=1e-5)
+    assert torch.equal(out["descriptor"], torch.cat([out["ab"], out["c"]], dim=1))
+
+
+def test_single_sensor_single_branch() -> None:
+    recipe = toy_recipe()
+    recipe["branches"] = {"only": {"inputs": ["c"], "aggregator": {"name": "toy_agg"}}}
+    recipe["descriptor"] = ["only"]
+    model = build_model(recipe, toy_registries())
+    assert model.sensors == ["c"]  # undeclared-by-branches sensors are not built
+    out = model(dummy_inputs(recipe, 1, toy_registries()))
+    assert out["descriptor"].shape == (1, 8)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda r: r["branches"]["ab"].pop("fuser"), "need a 'fuser'"),
+        (lambda r: r["branches"]["c"].update(fuser={"name": "toy_fuse"}), "one input has no"),
+        (lambda r: r["branches"]["ab"].update(inputs=["a", "z"]), "sensor 'z' is not declared"),
+        (lambda r: r.update(descriptor=["nope"]), "descriptor part 'nope'"),
+    ],
+)
+def test_bad_structures(edit, message: str) -> None:  # noqa: ANN001
+    recipe = copy.deepcopy(toy_recipe())
+    edit(recipe)
+    with pytest.raises(RecipeError, match=message):
+        build_model(recipe, toy_registries())
+
+
+def test_missing_inputs_named() -> None:
+    model = build_model(toy_recipe(), toy_registries())
+    inputs = dummy_inputs(toy_recipe(), 1, toy_registries())
+    del inputs["b"]
+    with pytest.raises(KeyError, match="'b'"):
+        model(inputs)

@@ -1,0 +1,108 @@
+"""Plugin discovery: bundled plugins, disabling, broken plugins, entry-point attribution."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from importlib import metadata
+from pathlib import Path
+
+from mpr.plugins import PluginSystem
+
+BUNDLED = {
+    "polar_bev", "resnet", "polar_attention", "netvlad", "distillation", "lrfusionpr",
+    "nuscenes", "mulran", "oxford", "boreas", "simworld", "weather",
+}
+
+
+def run_mpr(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    full_env = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-m", "mpr", *args], capture_output=True, text=True,
+                          env=full_env, timeout=120)
+
+
+def fake_distribution(site: Path, dist: str, module: str, body: str, ep_name: str) -> None:
+    """An installed distribution as importlib.metadata sees it: a module and a dist-info."""
+    (site / f"{module}.py").write_text(textwrap.dedent(body))
+    info = site / f"{dist.replace('-', '_')}-1.2.3.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.2.3\n")
+    (info / "entry_points.txt").write_text(f"[mpr]\n{ep_name} = {module}\n")
+
+
+def test_bundled_plugins_listed_with_components() -> None:
+    proc = run_mpr("plugins", "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    names = {p["name"] for p in report["plugins"]}
+    assert names >= BUNDLED, f"missing: {BUNDLED - names}; errors: {report['errors']}"
+    for p in report["plugins"]:
+        if p["name"] in BUNDLED:
+            assert p["distribution"] == "mpr"
+            assert p["components"], f"plugin {p['name']} registered nothing"
+    assert report["errors"] == []
+
+
+def test_disable_by_env_and_option() -> None:
+    proc = run_mpr("plugins", "--json", env={"MPR_DISABLE_PLUGINS": "resnet, weather"})
+    names = {p["name"] for p in json.loads(proc.stdout)["plugins"]}
+    assert "resnet" not in names and "weather" not in names and "netvlad" in names
+    proc = run_mpr("--disable-plugins", "netvlad", "plugins", "--json")
+    names = {p["name"] for p in json.loads(proc.stdout)["plugins"]}
+    assert "netvlad" not in names and "resnet" in names
+
+
+def test_broken_plugin_reported_others_load(tmp_path: Path) -> None:
+    fake_distribution(tmp_path, "mpr-broken", "mpr_broken_plugin",
+                      "raise ImportError('needs libfoo')\n", "broken")
+    fake_distribution(tmp_path, "mpr-good", "mpr_good_plugin", """
+        from mpr import hookimpl
+
+        class Identity:
+            def __init__(self, scale: float = 1.0) -> None:
+                self.scale = scale
+
+        @hookimpl
+        def mpr_register_components(registries):
+            registries.augmentations.register("identity_aug", Identity)
+        """, "good")
+    env = {"PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    proc = run_mpr("plugins", "--json", env=env)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    errors = {e["name"]: e for e in report["errors"]}
+    assert "broken" in errors and "needs libfoo" in errors["broken"]["error"]
+    assert errors["broken"]["distribution"] == "mpr-broken"
+    good = next(p for p in report["plugins"] if p["name"] == "good")
+    assert good == {"name": "good", "distribution": "mpr-good", "version": "1.2.3",
+                    "components": {"augmentations": ["identity_aug"]}}
+    assert "resnet" in {p["name"] for p in report["plugins"]}
+    table = run_mpr("plugins", env=env)
+    assert "broken" in table.stdout and "needs libfoo" in table.stdout
+
+
+def test_duplicate_component_across_plugins_names_both(tmp_path: Path) -> None:
+    for i in (1, 2):
+        fake_distribution(tmp_path, f"dup{i}", f"mpr_dup{i}", """
+            from mpr import hookimpl
+
+            class Thing:
+                pass
+
+            @hookimpl
+            def mpr_register_components(registries):
+                registries.losses.register("same_name", Thing)
+            """, f"dup{i}")
+    eps = [ep for d in metadata.distributions(path=[str(tmp_path)])
+           for ep in d.entry_points if ep.group == "mpr"]
+    sys.path.insert(0, str(tmp_path))
+    try:
+        system = PluginSystem(disabled=set(), entry_points=eps)
+    finally:
+        sys.path.remove(str(tmp_path))
+    assert [p.name for p in system.plugins] == ["dup1", "dup2"]
+    assert len(system.errors) == 1
+    assert "dup1" in system.errors[0].error and "dup2" in system.errors[0].error
