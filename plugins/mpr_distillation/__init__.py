@@ -1,1 +1,1 @@
-"""mpr plugin: distillation."""
+"""mpr plugin: the metric-learning and distillation losses of LRFusionPR."""

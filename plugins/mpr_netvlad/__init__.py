@@ -1,1 +1,1 @@
-"""mpr plugin: netvlad."""
+"""mpr plugin: NetVLAD ("Loupe") and GeM aggregators."""

@@ -1,1 +1,1 @@
-"""mpr plugin: polar_attention."""
+"""mpr plugin: LiDAR-radar fusers (polar cross-attention, concatenation)."""

@@ -1,1 +1,1 @@
-"""mpr plugin: resnet."""
+"""mpr plugin: ResNet18/34 encoders with torchvision-compatible parameter names."""
