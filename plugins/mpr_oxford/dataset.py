@@ -1,0 +1,357 @@
+"""The Oxford Radar RobotCar dataset: Navtech polar scans + a Velodyne HDL-32E, INS poses.
+
+One frame per radar scan, in the radar's frame expressed x forward, y left, z up (the SDK
+frames are z-down: x forward, y right). The LiDAR scan nearest in time is moved there with the
+SDK extrinsics (radar <- vehicle <- velodyne_left); the pose is the INS pose interpolated at the
+radar timestamp.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mpr.components import Dataset, Skipped
+from mpr.data.split import Split, SplitFrame, greedy_subsample, has_neighbour
+from mpr.errors import DatasetError, RegistryError
+from mpr.frames import Frame, PointCloud, PolarScan, Pose2D
+
+from .extrinsics import radar_from_lidar, sensor_extrinsics, to_radar_z_up
+from .navtech import decode_navtech, read_grayscale_png, to_ccw_azimuths
+from .poses import PoseTrack, nearest_gap_us, nearest_index, read_gps, read_ins
+from .velodyne import FIELDS, read_velodyne
+
+#: Named protocols: database (clear) and query (adverse weather) sessions.
+PROTOCOLS: dict[str, tuple[str, str]] = {
+    "rain": ("2019-01-11-13-24-51", "2019-01-16-14-15-33"),
+}
+#: The paper's split sizes (database / test queries), for reference in split.meta.
+PAPER_SIZES = {"rain": (6361, 5657)}
+
+LAYOUT = """\
+<root>/
+  <session>/                     e.g. 2019-01-11-13-24-51
+    radar/<us>.png               Navtech polar scans (11 metadata columns + power bins)
+    {lidar}/<us>.bin | <us>.png  Velodyne scans (planar float32, or raw 106-row PNG)
+    gps/ins.csv                  INS poses (header: timestamp,...,northing,easting,...,yaw)
+  extrinsics/{{radar,{lidar}}}.txt  optional: 'x y z roll pitch yaw' overriding the SDK values"""
+
+
+@dataclass(frozen=True)
+class _Record:
+    id: str
+    session: str
+    radar_us: int
+    radar_path: Path
+    lidar_path: Path
+    x: float
+    y: float
+    yaw: float
+
+
+def _stamps(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
+    """UNIX-us stamp -> file, for files named ``<digits><suffix>`` (first suffix wins)."""
+    found: dict[int, Path] = {}
+    rank: dict[int, int] = {}
+    with os.scandir(folder) as entries:
+        for entry in entries:
+            stem, dot, ext = entry.name.partition(".")
+            suffix = dot + ext
+            if suffix in suffixes and stem.isdigit():
+                t, r = int(stem), suffixes.index(suffix)
+                if t not in found or r < rank[t]:
+                    found[t], rank[t] = Path(entry.path), r
+    return found
+
+
+class OxfordRadarRobotCar(Dataset):
+    """Oxford Radar RobotCar sessions read from the files as distributed.
+
+    Protocol (zero-shot, test only): database = one session, test queries = another, each
+    greedily subsampled at ``greedy_distance``; a query is kept if a database frame lies within
+    ``query_radius``.
+    """
+
+    def __init__(
+        self,
+        root: str = "data/oxford",
+        split: str = "rain",
+        on_error: str = "raise",
+        database_session: str = "",
+        query_session: str = "",
+        greedy_distance: float = 0.2,
+        query_radius: float = 9.0,
+        lidar: str = "velodyne_left",
+        lidar_format: str = "auto",
+        lidar_min_range: float = 1.0,
+        lidar_tolerance: float = 0.05,
+        pose_source: str = "ins",
+        pose_tolerance: float = 1.0,
+        range_resolution: float = 0.0432,
+        range_offset: float = 0.0216,
+        invalid_rows: str = "drop",
+        azimuth_clockwise: bool = True,
+        azimuth_offset: float = 0.0,
+    ) -> None:
+        """
+        Args:
+            root: folder holding the session folders.
+            split: named protocol: ``rain`` (database 2019-01-11-13-24-51, queries
+                2019-01-16-14-15-33).
+            on_error: ``raise`` on the first bad file, or ``skip`` it and list it in ``skipped``.
+            database_session: overrides the protocol's database session ("" = protocol's).
+            query_session: overrides the protocol's query session ("" = protocol's).
+            greedy_distance: greedy subsampling distance (m) of database and queries.
+            query_radius: a query is kept if a database frame is within this distance (m).
+            lidar: LiDAR folder (and extrinsics name): velodyne_left or velodyne_right.
+            lidar_format: ``auto`` (prefer .bin, else raw .png), ``bin`` or ``png``.
+            lidar_min_range: raw .png returns at or below this range (m) are dropped.
+            lidar_tolerance: max |LiDAR - radar| time (s) for a pair.
+            pose_source: ``ins`` (gps/ins.csv, with yaw) or ``gps`` (gps/gps.csv).
+            pose_tolerance: max time (s) from the radar stamp to the nearest pose sample.
+            range_resolution: metres per range bin (SDK value 0.0432; the docs say 0.0438).
+            range_offset: range (m) of bin 0; the SDK centres bin j at (j + 0.5) * resolution.
+            invalid_rows: azimuth rows whose flag is not 255 (interpolated by the sensor):
+                ``drop`` them (the rest keep their true azimuths), ``zero`` their power or
+                ``keep`` them.
+            azimuth_clockwise: the encoder angle grows clockwise seen from above (SDK
+                convention); set False to flip if your data says otherwise.
+            azimuth_offset: radians added to every azimuth after the conversion.
+        """
+        _choice("split", split, (*PROTOCOLS, "custom"))
+        _choice("on_error", on_error, ("raise", "skip"))
+        _choice("lidar_format", lidar_format, ("auto", "bin", "png"))
+        _choice("pose_source", pose_source, ("ins", "gps"))
+        _choice("invalid_rows", invalid_rows, ("drop", "zero", "keep"))
+        db, query = PROTOCOLS.get(split, ("", ""))
+        self.root = Path(root)
+        self.split_name = split
+        self.on_error = on_error
+        self.database_session = database_session or db
+        self.query_session = query_session or query
+        if not self.database_session or not self.query_session:
+            raise RegistryError(
+                "dataset 'oxford': split 'custom' needs database_session and query_session"
+            )
+        self.greedy_distance = float(greedy_distance)
+        self.query_radius = float(query_radius)
+        self.lidar = lidar
+        self.lidar_format = lidar_format
+        self.lidar_min_range = float(lidar_min_range)
+        self.lidar_tolerance = float(lidar_tolerance)
+        self.pose_source = pose_source
+        self.pose_tolerance = float(pose_tolerance)
+        self.range_resolution = float(range_resolution)
+        self.range_offset = float(range_offset)
+        self.invalid_rows = invalid_rows
+        self.azimuth_clockwise = bool(azimuth_clockwise)
+        self.azimuth_offset = float(azimuth_offset)
+        self._records: dict[str, _Record] | None = None
+        self._by_session: dict[str, list[_Record]] = {}
+        self._transforms: dict[str, np.ndarray] = {}
+        self._extrinsics_sources: dict[str, str] = {}
+        self._skipped: list[Skipped] = []
+        self._checked = False
+
+    # -- contract ---------------------------------------------------------------------------
+    @property
+    def sensors(self) -> dict[str, str]:
+        return {"lidar": "points", "radar": "polar_scan"}
+
+    @property
+    def skipped(self) -> list[Skipped]:
+        return list(self._skipped)
+
+    @property
+    def sessions(self) -> tuple[str, str]:
+        return (self.database_session, self.query_session)
+
+    def check(self) -> None:
+        layout = LAYOUT.format(lidar=self.lidar)
+        if not self.root.is_dir():
+            raise DatasetError(self.root, f"dataset root not found; expected layout:\n{layout}")
+        pose_file = "gps/ins.csv" if self.pose_source == "ins" else "gps/gps.csv"
+        for session in self.sessions:
+            base = self.root / session
+            for rel, is_dir in (("radar", True), (self.lidar, True), (pose_file, False)):
+                path = base / rel
+                if not (path.is_dir() if is_dir else path.is_file()):
+                    present = sorted(p.name for p in self.root.iterdir() if p.is_dir())[:10]
+                    raise DatasetError(
+                        path,
+                        f"missing {'folder' if is_dir else 'file'} for session '{session}'; "
+                        f"expected layout:\n{layout}\nsessions found under the root: "
+                        f"{', '.join(present) or 'none'}",
+                    )
+        self._checked = True
+
+    def split(self) -> Split:
+        self._index()
+        db_all = self._by_session[self.database_session]
+        q_all = self._by_session[self.query_session]
+        db = [db_all[i] for i in greedy_subsample(_xy(db_all), self.greedy_distance)]
+        q = [q_all[i] for i in greedy_subsample(_xy(q_all), self.greedy_distance)]
+        keep = has_neighbour(_xy(q), _xy(db), self.query_radius)
+        queries = [r for r, k in zip(q, keep, strict=True) if k]
+        paper = PAPER_SIZES.get(self.split_name)
+        meta = {
+            "dataset": "oxford",
+            "protocol": self.split_name,
+            "zero_shot": True,
+            "database_session": self.database_session,
+            "query_session": self.query_session,
+            "greedy_distance": self.greedy_distance,
+            "query_radius": self.query_radius,
+            "frames_indexed": {s: len(v) for s, v in self._by_session.items()},
+            "queries_without_database_neighbour": int((~keep).sum()),
+            "skipped": len(self._skipped),
+            "extrinsics": dict(self._extrinsics_sources),
+            "pose_source": self.pose_source,
+        }
+        if paper:
+            meta["paper_sizes"] = {"database": paper[0], "test_query": paper[1]}
+        return Split(
+            name=f"oxford-{self.split_name}",
+            database=[_split_frame(r) for r in db],
+            test_query=[_split_frame(r) for r in queries],
+            meta=meta,
+        )
+
+    def load(self, frame_id: str) -> Frame:
+        records = self._index()
+        rec = records.get(frame_id)
+        if rec is None:
+            raise DatasetError(
+                self.root, f"unknown frame id '{frame_id}' (expected '<session>/<radar us>')"
+            )
+        try:
+            radar = self._read_radar(rec.radar_path)
+            points = read_velodyne(rec.lidar_path, self.lidar_min_range)
+        except DatasetError as exc:
+            if self.on_error == "skip":
+                self._skipped.append(Skipped(exc.path, exc.problem))
+            raise
+        points = to_radar_z_up(points, self._transforms[rec.session])
+        return Frame(
+            id=rec.id,
+            timestamp=rec.radar_us * 1e-6,
+            pose=Pose2D(rec.x, rec.y, rec.yaw),
+            sensors={"lidar": PointCloud(points, FIELDS), "radar": radar},
+            sources=(str(rec.radar_path), str(rec.lidar_path)),
+        )
+
+    # -- reading ----------------------------------------------------------------------------
+    def _read_radar(self, path: Path) -> PolarScan:
+        scan = decode_navtech(read_grayscale_png(path), path)
+        power = scan.power
+        az = to_ccw_azimuths(scan.encoder_angles, self.azimuth_clockwise, self.azimuth_offset)
+        if self.invalid_rows == "drop":
+            if not scan.valid.any():
+                raise DatasetError(path, "no azimuth row has the valid flag 255")
+            power, az = power[scan.valid], az[scan.valid]
+        elif self.invalid_rows == "zero":
+            power = power.copy()
+            power[~scan.valid] = 0
+        return PolarScan(np.ascontiguousarray(power), self.range_resolution, az, self.range_offset)
+
+    def _fail(self, path: Path | str, problem: str) -> None:
+        if self.on_error == "raise":
+            raise DatasetError(path, problem)
+        self._skipped.append(Skipped(str(path), problem))
+
+    # -- index ------------------------------------------------------------------------------
+    def _index(self) -> dict[str, _Record]:
+        if self._records is not None:
+            return self._records
+        if not self._checked:
+            self.check()
+        records: dict[str, _Record] = {}
+        for session in dict.fromkeys(self.sessions):
+            rows = self._index_session(session)
+            self._by_session[session] = rows
+            records.update((r.id, r) for r in rows)
+        self._records = records
+        return records
+
+    def _lidar_suffixes(self) -> tuple[str, ...]:
+        return {"auto": (".bin", ".png"), "bin": (".bin",), "png": (".png",)}[self.lidar_format]
+
+    def _index_session(self, session: str) -> list[_Record]:
+        base = self.root / session
+        search = [base / "extrinsics", self.root / "extrinsics"]
+        radar_ext, radar_src = sensor_extrinsics("radar", search)
+        lidar_ext, lidar_src = sensor_extrinsics(self.lidar, search)
+        self._transforms[session] = radar_from_lidar(radar_ext, lidar_ext)
+        self._extrinsics_sources[session] = f"radar: {radar_src}; {self.lidar}: {lidar_src}"
+
+        radar_files = _stamps(base / "radar", (".png",))
+        lidar_files = _stamps(base / self.lidar, self._lidar_suffixes())
+        if self.pose_source == "ins":
+            track: PoseTrack = read_ins(base / "gps" / "ins.csv")
+        else:
+            track = read_gps(base / "gps" / "gps.csv")
+        radar_t = np.array(sorted(radar_files), dtype=np.int64)
+        lidar_t = np.array(sorted(lidar_files), dtype=np.int64)
+        if len(radar_t) == 0:
+            self._fail(base / "radar", "no <us>.png radar scans found")
+            return []
+        poses, pose_ok = track.at(radar_t.astype(np.float64), self.pose_tolerance)
+        lidar_gap = nearest_gap_us(lidar_t, radar_t)
+        lidar_idx = nearest_index(lidar_t, radar_t) if len(lidar_t) else None
+
+        out: list[_Record] = []
+        for i, t in enumerate(radar_t.tolist()):
+            radar_path = radar_files[t]
+            if not pose_ok[i]:
+                self._fail(
+                    radar_path,
+                    f"no pose within {self.pose_tolerance} s in {self.pose_source}.csv "
+                    "(raise pose_tolerance or use on_error: skip)",
+                )
+                continue
+            if lidar_idx is None or lidar_gap[i] > self.lidar_tolerance * 1e6:
+                self._fail(
+                    radar_path,
+                    f"no {self.lidar} scan within {self.lidar_tolerance} s "
+                    "(raise lidar_tolerance or use on_error: skip)",
+                )
+                continue
+            lidar_path = lidar_files[int(lidar_t[lidar_idx[i]])]
+            problem = _cheap_problem(radar_path) or _cheap_problem(lidar_path)
+            if problem:
+                self._fail(*problem)
+                continue
+            x, y, yaw = (float(v) for v in poses[i])
+            out.append(_Record(f"{session}/{t}", session, t, radar_path, lidar_path, x, y, yaw))
+        return out
+
+
+def _cheap_problem(path: Path) -> tuple[Path, str] | None:
+    """A problem visible from the file size alone (no data read)."""
+    size = path.stat().st_size
+    if size == 0:
+        return path, "empty file"
+    if path.suffix == ".bin" and size % 16:
+        return path, (
+            f"truncated: {size} bytes is not a multiple of 16 "
+            "(4 float32 values per point: x, y, z, intensity, planar)"
+        )
+    return None
+
+
+def _choice(name: str, value: str, valid: tuple[str, ...]) -> None:
+    if value not in valid:
+        raise RegistryError(
+            f"dataset 'oxford': {name} '{value}' is not valid; valid: {', '.join(valid)}"
+        )
+
+
+def _xy(records: list[_Record]) -> np.ndarray:
+    return np.array([(r.x, r.y) for r in records], dtype=np.float64).reshape(-1, 2)
+
+
+def _split_frame(r: _Record) -> SplitFrame:
+    return SplitFrame(r.id, r.x, r.y, r.yaw, r.radar_us * 1e-6, r.session)
