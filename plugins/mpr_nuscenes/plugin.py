@@ -1,0 +1,12 @@
+"""Registers the ``nuscenes`` dataset."""
+
+from __future__ import annotations
+
+from mpr import hookimpl
+
+
+@hookimpl
+def mpr_register_components(registries) -> None:  # type: ignore[no-untyped-def]
+    from .dataset import NuScenesDataset
+
+    registries.datasets.register("nuscenes", NuScenesDataset)
