@@ -1,0 +1,124 @@
+"""Devices, numeric precision, memory format and seeding for training and evaluation.
+
+A recipe's top-level ``device`` (``auto`` | ``cpu`` | ``cuda`` | ``cuda:N``) and ``precision``
+(``fp32`` | ``bf16``) keys are read here. bf16 runs under ``torch.autocast`` on CPU and CUDA
+(CPUs with AMX run it much faster); descriptors and losses stay float32.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import numpy as np
+import torch
+
+from .errors import RecipeError
+
+DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
+PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
+
+
+def resolve_device(name: str | torch.device | None = "auto") -> torch.device:
+    """``auto`` picks CUDA when available, else the CPU; ``cuda`` without a GPU is an error."""
+    if isinstance(name, torch.device):
+        return name
+    name = "auto" if name is None else str(name).strip().lower()
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cpu":
+        return torch.device("cpu")
+    if name == "cuda" or name.startswith("cuda:"):
+        if not torch.cuda.is_available():
+            raise RecipeError(
+                f"device '{name}': CUDA is not available on this machine; use device: cpu "
+                "or device: auto"
+            )
+        index = name.partition(":")[2]
+        if index and (not index.isdigit() or int(index) >= torch.cuda.device_count()):
+            raise RecipeError(
+                f"device '{name}': no such GPU; this machine has "
+                f"{torch.cuda.device_count()} (cuda:0 .. cuda:{torch.cuda.device_count() - 1})"
+            )
+        return torch.device(name)
+    raise RecipeError(f"device '{name}' is not valid; valid: {', '.join(DEVICES)} (or cuda:N)")
+
+
+def check_precision(precision: str | None) -> str:
+    """The precision name, validated."""
+    value = "fp32" if precision is None else str(precision).strip().lower()
+    if value not in PRECISIONS:
+        raise RecipeError(f"precision '{precision}' is not valid; valid: {', '.join(PRECISIONS)}")
+    return value
+
+
+def recipe_device(recipe: Mapping[str, Any]) -> tuple[torch.device, str]:
+    """The recipe's (device, precision)."""
+    return resolve_device(recipe.get("device", "auto")), check_precision(recipe.get("precision"))
+
+
+def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager[Any]:
+    """``torch.autocast`` to bf16 for ``precision == "bf16"``, a no-op context for fp32."""
+    if check_precision(precision) == "fp32":
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+
+
+def use_channels_last(device: torch.device) -> bool:
+    """Whether convolutions get channels-last tensors on this device.
+
+    On CUDA channels-last feeds tensor cores directly. On the CPU it was measured on the
+    quickstart model (docs/training.md) and did not help, so CPU runs keep NCHW.
+    ``MPR_CHANNELS_LAST=0|1`` overrides the choice.
+    """
+    forced = os.environ.get("MPR_CHANNELS_LAST")
+    if forced in ("0", "1"):
+        return forced == "1"
+    return device.type == "cuda"
+
+
+def to_device(
+    inputs: Mapping[str, torch.Tensor | np.ndarray], device: torch.device, channels_last: bool
+) -> dict[str, torch.Tensor]:
+    """Move a {sensor: B x C x H x W} batch to ``device`` (channels-last when asked)."""
+    out: dict[str, torch.Tensor] = {}
+    for key, value in inputs.items():
+        tensor = torch.as_tensor(value).to(device, non_blocking=True)
+        if channels_last and tensor.ndim == 4:
+            tensor = tensor.contiguous(memory_format=torch.channels_last)
+        out[key] = tensor
+    return out
+
+
+def prepare_model(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+    """Move ``model`` to ``device`` in the memory format :func:`use_channels_last` picks."""
+    model.to(device)
+    if use_channels_last(device):
+        model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    return model
+
+
+def seed_everything(seed: int, deterministic: bool = True) -> None:
+    """Seed python, numpy and torch; ask torch for deterministic kernels where it has them."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    if deterministic:
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        torch.use_deterministic_algorithms(True, warn_only=True)
+        torch.backends.cudnn.benchmark = False
+        torch.backends.cudnn.deterministic = True
+
+
+@contextlib.contextmanager
+def eval_mode(model: torch.nn.Module) -> Iterator[torch.nn.Module]:
+    """Put ``model`` in eval mode for the block, then restore its previous mode."""
+    was_training = model.training
+    model.eval()
+    try:
+        yield model
+    finally:
+        model.train(was_training)
