@@ -1,0 +1,342 @@
+"""The evaluation pipeline end to end on toy components registered for these tests."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+import mpr
+from mpr.components import Augmentation, Dataset, Representation
+from mpr.data.split import Split, SplitFrame
+from mpr.errors import DatasetError, MprError, RecipeError
+from mpr.evaluation import evaluate
+from mpr.evaluation.variants import (
+    QueryVariant,
+    VariantImages,
+    parse_weather,
+    rotation_variant,
+)
+from mpr.frames import Frame, PointCloud, Pose2D, SensorData, rotate_sensor_data
+
+TURN = 2 * math.pi
+
+
+class EvalPolar(Representation):
+    """Point counts on a (range, azimuth) grid: a yaw turn is a column shift."""
+
+    accepts = (PointCloud,)
+
+    def __init__(self, rows: int = 6, cols: int = 36, max_range: float = 40.0) -> None:
+        self.rows, self.cols, self.max_range = rows, cols, max_range
+
+    @property
+    def output_shape(self) -> tuple[int, int, int]:
+        return (1, self.rows, self.cols)
+
+    @property
+    def rotation_step(self) -> float:
+        return TURN / self.cols
+
+    def render(self, data: SensorData) -> np.ndarray:
+        pts = data.points.astype(np.float64)
+        r = np.hypot(pts[:, 0], pts[:, 1])
+        az = np.mod(np.arctan2(pts[:, 1], pts[:, 0]), TURN)
+        keep = r < self.max_range
+        row = (r[keep] / self.max_range * self.rows).astype(int)
+        col = np.minimum((az[keep] / self.rotation_step).astype(int), self.cols - 1)
+        img = np.zeros(self.output_shape, np.float32)
+        np.add.at(img[0], (row, col), 1.0)
+        return img
+
+    def rotate_image(self, image: torch.Tensor, angle: float) -> torch.Tensor:
+        return torch.roll(image, -round(angle / self.rotation_step), dims=-1)
+
+
+class EvalCartesian(Representation):
+    """Point counts on an x-y grid (no image rotation: it is re-rendered)."""
+
+    accepts = (PointCloud,)
+
+    def __init__(self, cells: int = 12, extent: float = 40.0) -> None:
+        self.cells, self.extent = cells, extent
+
+    @property
+    def output_shape(self) -> tuple[int, int, int]:
+        return (1, self.cells, self.cells)
+
+    def render(self, data: SensorData) -> np.ndarray:
+        ij = ((data.points[:, :2] + self.extent) / (2 * self.extent) * self.cells).astype(int)
+        ok = ((ij >= 0) & (ij < self.cells)).all(axis=1)
+        img = np.zeros(self.output_shape, np.float32)
+        np.add.at(img[0], (ij[ok, 0], ij[ok, 1]), 1.0)
+        return img
+
+
+class EvalIdentity(nn.Module):
+    def __init__(self, in_channels: int = 1) -> None:
+        super().__init__()
+        self.out_channels = in_channels
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x
+
+
+class EvalProject(nn.Module):
+    """A fixed random projection of the flattened feature map."""
+
+    def __init__(self, in_channels: int = 1, in_shape: tuple | None = None, dim: int = 48) -> None:
+        super().__init__()
+        size = int(np.prod(in_shape)) if in_shape else in_channels
+        self.fc = nn.Linear(size, dim, bias=False)
+        with torch.no_grad():
+            gen = torch.Generator().manual_seed(0)
+            self.fc.weight.copy_(torch.randn(dim, size, generator=gen) / math.sqrt(dim))
+        self.out_dim = dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.fc(x.flatten(1))
+
+
+class EvalDropout(Augmentation):
+    """Drops a random fraction of the points."""
+
+    def __init__(self, fraction: float = 0.5, sensors: list[str] | None = None) -> None:
+        self.fraction, self.sensors = fraction, sensors
+
+    def __call__(self, frame: Frame, rng: np.random.Generator) -> Frame:
+        out = {}
+        for name, data in frame.sensors.items():
+            keep = rng.random(len(data)) >= self.fraction
+            out[name] = PointCloud(data.points[keep], data.fields)
+        return frame.with_sensors(**out)
+
+
+class EvalWorld(Dataset):
+    """Landmarks in a world file; a database drive along x and a second, offset drive of
+    queries, plus one query far from every database frame."""
+
+    def __init__(self, root: str = "", split: str = "drive", on_error: str = "raise") -> None:
+        self.root = Path(root)
+        self.name = split
+
+    def check(self) -> None:
+        if not (self.root / "world.npy").is_file():
+            raise DatasetError(self.root / "world.npy", "missing landmark file")
+
+    @property
+    def sensors(self) -> dict[str, str]:
+        return {"lidar": "points"}
+
+    def _poses(self) -> dict[str, Pose2D]:
+        poses = {f"db{i:02d}": Pose2D(-60.0 + 6.0 * i, 0.0) for i in range(21)}
+        poses.update({f"q{i:02d}": Pose2D(-57.0 + 12.0 * i + 1.0, 0.8) for i in range(10)})
+        poses["qfar"] = Pose2D(500.0, 500.0)
+        return poses
+
+    def split(self) -> Split:
+        frames = {k: SplitFrame(k, p.x, p.y, p.yaw) for k, p in self._poses().items()}
+        return Split(
+            self.name,
+            database=[f for k, f in frames.items() if k.startswith("db")],
+            test_query=[f for k, f in frames.items() if k.startswith("q")],
+        )
+
+    def load(self, frame_id: str) -> Frame:
+        pose = self._poses()[frame_id]
+        world = np.load(self.root / "world.npy")
+        local = world - np.array([pose.x, pose.y, 0.0])
+        local = local[np.hypot(local[:, 0], local[:, 1]) < 40.0]
+        return Frame(frame_id, 0.0, pose, {"lidar": PointCloud(local.astype(np.float32))})
+
+
+@pytest.fixture(scope="module", autouse=True)
+def toys() -> None:
+    reg = mpr.get_registries()
+    for kind, name, obj in [
+        ("representations", "evaltest_polar", EvalPolar),
+        ("representations", "evaltest_cartesian", EvalCartesian),
+        ("encoders", "evaltest_identity", EvalIdentity),
+        ("aggregators", "evaltest_project", EvalProject),
+        ("augmentations", "evaltest_dropout", EvalDropout),
+        ("datasets", "evaltest_world", EvalWorld),
+    ]:
+        if name not in reg.kind(kind):
+            reg.kind(kind).register(name, obj, plugin="tests")
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("world")
+    rng = np.random.default_rng(0)
+    xy = rng.uniform([-110, -45], [110, 45], size=(900, 2))
+    np.save(root / "world.npy", np.column_stack([xy, np.zeros(len(xy))]))
+    return root
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> str:
+    return f"sqlite:///{tmp_path_factory.mktemp('mlflow') / 'mlflow.db'}"
+
+
+def make_recipe(world: Path, tmp: Path, rep: str = "evaltest_polar") -> dict:
+    return {
+        "name": "evaltoy",
+        "seed": 0,
+        "device": "cpu",
+        "precision": "fp32",
+        "sensors": {
+            "lidar": {"representation": {"name": rep}, "encoder": {"name": "evaltest_identity"}}
+        },
+        "branches": {"main": {"inputs": ["lidar"], "aggregator": {"name": "evaltest_project"}}},
+        "descriptor": ["main"],
+        "data": {
+            "cache": str(tmp / "cache"),
+            "test_radius": 9.0,
+            "test": {
+                "A": {"name": "evaltest_world", "root": str(world), "split": "a"},
+                "B": {"name": "evaltest_world", "root": str(world), "split": "b"},
+            },
+        },
+        "eval": {"recall_at": [10, 1, 5], "thresholds": 200, "batch_size": 4, "top_k_saved": 3},
+        "train": {"output": str(tmp / "runs")},
+    }
+
+
+def checkpoint_for(recipe: dict, path: Path) -> Path:
+    from mpr.checkpoint import save_checkpoint
+    from mpr.model import build_model
+
+    model = build_model(recipe)
+    payload = {"recipe": recipe, "model": model.state_dict(), "epoch": 1, "run_id": "train-1"}
+    return save_checkpoint(path, payload)
+
+
+def test_evaluate_checkpoint_tracks_everything(world: Path, tmp_path: Path, store: str) -> None:
+    from mpr.tracking import get_client
+
+    recipe = make_recipe(world, tmp_path)
+    ckpt = checkpoint_for(recipe, tmp_path / "model.pt")
+    report = evaluate(recipe, checkpoint=ckpt, tracking_uri=store, output_dir=tmp_path / "out")
+    metrics = report.metrics()
+    assert report.splits == ["A", "B"]
+    assert metrics["eval.A.ar1"] == metrics["eval.ar1"]
+    assert {"eval.A.ar1", "eval.A.ar5", "eval.A.ar10", "eval.B.max_f1", "eval.A.pr_auc"} <= set(
+        metrics
+    )
+    # nearby queries see almost the same landmarks: top-1 is right for every answerable one
+    assert metrics["eval.A.ar1"] == 100.0
+    assert metrics["eval.A.queries"] == 11 and metrics["eval.A.queries_without_positive"] == 1
+    assert any("no database frame within 9 m" in n for n in report.notes)
+    with report.result("A").csv_path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 11
+    far = next(r for r in rows if r["query_id"] == "qfar")
+    assert far["has_positive"] == "0" and far["correct_top1"] == "0"
+    assert len(rows[0]["topk_ids"].split()) == 3
+    client = get_client(store)
+    run = client.get_run(report.run_id)
+    assert run.info.status == "FINISHED"
+    assert run.data.tags["mpr.kind"] == "eval"
+    assert run.data.tags["mpr.train_run_id"] == "train-1"
+    assert run.data.tags["mpr.eval.precision"] == "fp32"
+    assert run.data.metrics["eval.ar1"] == 100.0
+    assert run.data.params["eval.recall_at"] == "[10, 1, 5]"
+    names = {a.path for a in client.list_artifacts(report.run_id, "eval")}
+    assert {"eval/pr_A.png", "eval/recall_B.png", "eval/trajectory_A.png"} <= names
+    assert {"eval/queries_A.csv", "eval/metrics.json"} <= names
+    assert "recipe.yaml" in {a.path for a in client.list_artifacts(report.run_id)}
+
+
+def test_rotation_rows_rounded_and_honest(world: Path, tmp_path: Path) -> None:
+    recipe = make_recipe(world, tmp_path)
+    report = evaluate(recipe, rotate=[60, 105], splits=["A"], track=False, output_dir=tmp_path)
+    keys = [r.key for r in report.results]
+    assert keys[0] == "" and keys[1] == "rot60" and keys[2] in ("rot100", "rot110")
+    assert any("105 deg is not a whole number of columns" in n for n in report.notes)
+    assert "eval.A.rot60.ar1" in report.metrics()
+    assert [label for label, _ in report.rows()][1].strip() == "rot 60 deg"
+
+
+@pytest.mark.parametrize("rep", ["evaltest_polar", "evaltest_cartesian"])
+def test_rotated_images_match_rendering_rotated_raw_data(
+    world: Path, tmp_path: Path, rep: str
+) -> None:
+    from mpr.data.pipeline import DataPipeline
+
+    recipe = make_recipe(world, tmp_path, rep)
+    pipeline = DataPipeline(recipe, recipe["data"]["test"]["A"])
+    variant, note = rotation_variant(60, pipeline.representations)
+    assert note is None
+    got = VariantImages(pipeline, variant).images(["q03", "db05"])["lidar"]
+    r = pipeline.representations["lidar"]
+    for k, fid in enumerate(["q03", "db05"]):
+        raw = pipeline.load_frame(fid).sensors["lidar"]
+        np.testing.assert_array_equal(got[k], r.render(rotate_sensor_data(raw, variant.angle)))
+
+
+def test_weather_queries_only_and_deterministic(world: Path, tmp_path: Path) -> None:
+    recipe = make_recipe(world, tmp_path)
+    runs = [
+        evaluate(
+            recipe,
+            weather=["evaltest_dropout:fraction=0.6"],
+            splits=["A"],
+            track=False,
+            output_dir=tmp_path / str(i),
+        )
+        for i in range(2)
+    ]
+    key = "eval.A.evaltest_dropout_fraction_0_6.ar1"
+    assert runs[0].metrics()[key] == runs[1].metrics()[key]
+    fogged = runs[0].result("A", "evaltest_dropout_fraction_0_6")
+    clear = runs[0].result("A")
+    np.testing.assert_array_equal(
+        fogged.neighbours.distances, runs[1].result("A", fogged.key).neighbours.distances
+    )
+    assert not np.array_equal(fogged.neighbours.distances, clear.neighbours.distances)
+
+
+def test_compare_precision_reports_delta(world: Path, tmp_path: Path) -> None:
+    recipe = make_recipe(world, tmp_path)
+    report = evaluate(
+        recipe, splits=["B"], compare_precision=True, track=False, output_dir=tmp_path
+    )
+    assert [r.precision for r in report.results] == ["fp32", "bf16"]
+    m = report.metrics()
+    assert m["eval.B.bf16_delta_ar1"] == pytest.approx(m["eval.B.bf16.ar1"] - m["eval.B.ar1"])
+    assert report.to_dict()["precision"] == "fp32"
+
+
+def test_bad_inputs_are_clear(world: Path, tmp_path: Path) -> None:
+    recipe = make_recipe(world, tmp_path)
+    with pytest.raises(RecipeError, match="valid: A, B"):
+        evaluate(recipe, splits=["C"], track=False, output_dir=tmp_path)
+    other = make_recipe(world, tmp_path)
+    other["branches"]["main"]["aggregator"]["dim"] = 8
+    ckpt = checkpoint_for(other, tmp_path / "other.pt")
+    with pytest.raises(MprError, match="do not fit"):
+        evaluate(recipe, checkpoint=ckpt, track=False, output_dir=tmp_path)
+    no_tests = make_recipe(world, tmp_path)
+    no_tests["data"].pop("test")
+    with pytest.raises(RecipeError, match="data.test"):
+        evaluate(no_tests, track=False, output_dir=tmp_path)
+
+
+def test_parse_weather() -> None:
+    assert parse_weather("fog:visibility=50") == {"name": "fog", "visibility": 50}
+    assert parse_weather("rain") == {"name": "rain"}
+    assert parse_weather("fog:visibility=50,sensors=[lidar,radar],beta=0.02") == {
+        "name": "fog",
+        "visibility": 50,
+        "sensors": ["lidar", "radar"],
+        "beta": 0.02,
+    }
+    with pytest.raises(RecipeError, match="key=value"):
+        parse_weather("fog:visibility")
+    assert QueryVariant().clear
