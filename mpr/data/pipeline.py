@@ -97,6 +97,33 @@ def load_or_compute_split(
     return split
 
 
+def open_recipe_datasets(
+    recipe_data: Mapping[str, Any],
+    registries: Registries | None = None,
+    cache_dir: str | Path | None = None,
+) -> list[tuple[str, str, DataPipeline]]:
+    """(label, role, pipeline) of every recipe dataset; identical configs share one pipeline.
+
+    Every dataset is built and ``check()``ed before any split is computed, so a missing root
+    is reported before any work starts.
+    """
+    reg = _registries(registries)
+    found = recipe_datasets(recipe_data)
+    built: dict[str, Dataset] = {}
+    for _, _, cfg in found:
+        built.setdefault(config_hash(cfg), build_dataset(cfg, reg))
+    pipes: dict[str, DataPipeline] = {}
+    out: list[tuple[str, str, DataPipeline]] = []
+    for label, role, cfg in found:
+        key = config_hash(cfg)
+        if key not in pipes:
+            pipes[key] = DataPipeline(
+                recipe_data, cfg, reg, cache_dir=cache_dir, dataset=built[key]
+            )
+        out.append((label, role, pipes[key]))
+    return out
+
+
 def _build_representations(
     recipe_data: Mapping[str, Any], registries: Registries
 ) -> dict[str, Representation]:
@@ -109,7 +136,8 @@ class DataPipeline:
     """Frames, split and rendered images of one dataset config under one recipe.
 
     ``lru_size`` frames of rendered images are kept in memory (0 disables it);
-    ``use_cache=False`` ignores the prepared cache (the split is still cached).
+    ``use_cache=False`` ignores the prepared cache (the split is still cached); ``dataset``
+    passes an already built and checked dataset of ``dataset_config``.
     """
 
     def __init__(
@@ -121,13 +149,16 @@ class DataPipeline:
         cache_dir: str | Path | None = None,
         lru_size: int = 64,
         use_cache: bool = True,
+        dataset: Dataset | None = None,
     ) -> None:
         self.recipe_data = recipe_data
         self.dataset_config = dict(dataset_config)
         self.settings = data_settings(recipe_data)
         self.cache_root = Path(cache_dir if cache_dir is not None else self.settings.cache)
         reg = _registries(registries)
-        self.dataset: Dataset = build_dataset(self.dataset_config, reg)
+        self.dataset: Dataset = (
+            dataset if dataset is not None else build_dataset(self.dataset_config, reg)
+        )
         self.representations: dict[str, Representation] = _build_representations(recipe_data, reg)
         sensors_cfg = recipe_data.get("sensors") or {}
         self.sensor_sources: dict[str, str] = {
