@@ -1,1 +1,1 @@
-"""mpr plugin: boreas."""
+"""mpr plugin: the Boreas dataset (Navtech CIR304-H polar radar + Velodyne Alpha-Prime)."""

@@ -1,0 +1,321 @@
+"""The Boreas dataset: Navtech CIR304-H polar scans (4 Hz) + a Velodyne Alpha-Prime (10 Hz).
+
+One frame per radar scan, in the radar's frame turned z-up (x forward, y left, z up; Boreas'
+radar frame is z-down). The LiDAR scan nearest in time is moved there with
+``calib/T_radar_lidar.txt``; the pose is the ``applanix/radar_poses.csv`` row of the scan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mpr.components import Dataset, Skipped
+from mpr.data.split import Split, SplitFrame, greedy_subsample, has_neighbour
+from mpr.errors import DatasetError, RegistryError
+from mpr.frames import Frame, PointCloud, PolarScan, Pose2D
+
+from .calib import read_transform, to_radar_z_up
+from .lidar import FIELDS, read_lidar_bin, size_problem
+from .poses import read_pose_table
+from .radar import read_radar_png, resolution_at, to_ccw_azimuths
+from .timestamps import nearest_index, stamped_files
+
+DATABASE = "boreas-2020-12-18-13-44"
+#: Named protocols: (database session (clear), query session).
+PROTOCOLS: dict[str, tuple[str, str]] = {
+    "snow": (DATABASE, "boreas-2021-01-26-11-22"),
+    "rain": (DATABASE, "boreas-2021-04-29-15-55"),
+}
+#: The paper's split sizes (database / test queries), for reference in split.meta.
+PAPER_SIZES = {"snow": (3386, 4327), "rain": (3386, 3350)}
+
+LAYOUT = """\
+<root>/
+  boreas-YYYY-MM-DD-HH-MM/
+    radar/<t>.png                Navtech polar scans (11 metadata columns + power bins)
+    lidar/<t>.bin                float32 x, y, z, intensity, laser id, t
+    applanix/radar_poses.csv     GPSTime,easting,northing,altitude,...,roll,pitch,heading,...
+    calib/T_radar_lidar.txt      4x4 matrix taking LiDAR points to the radar frame
+  (<t>: UNIX time, 16 digits = us or 19 digits = ns)"""
+
+
+@dataclass(frozen=True)
+class _Record:
+    id: str
+    session: str
+    t_ns: int
+    radar_path: Path
+    lidar_path: Path
+    x: float
+    y: float
+    yaw: float
+
+
+class Boreas(Dataset):
+    """Boreas sessions read from the files as distributed.
+
+    Protocol (zero-shot, test only): database = the clear session, test queries = a snow or
+    rain session, each greedily subsampled at ``greedy_distance``; a query is kept if a
+    database frame lies within ``query_radius``.
+    """
+
+    def __init__(
+        self,
+        root: str = "data/boreas",
+        split: str = "snow",
+        on_error: str = "raise",
+        database_session: str = "",
+        query_session: str = "",
+        greedy_distance: float = 0.2,
+        query_radius: float = 9.0,
+        lidar_tolerance: float = 0.05,
+        pose_tolerance: float = 0.05,
+        range_resolution: float = 0.0,
+        range_offset: float = -0.31,
+        azimuth_clockwise: bool = True,
+        azimuth_offset: float = 0.0,
+    ) -> None:
+        """
+        Args:
+            root: folder holding the ``boreas-*`` session folders.
+            split: named protocol: ``snow`` (queries boreas-2021-01-26-11-22) or ``rain``
+                (boreas-2021-04-29-15-55), database boreas-2020-12-18-13-44; or ``custom``.
+            on_error: ``raise`` on the first bad file, or ``skip`` it and list it in ``skipped``.
+            database_session: overrides the protocol's database session ("" = protocol's).
+            query_session: overrides the protocol's query session ("" = protocol's).
+            greedy_distance: greedy subsampling distance (m) of database and queries (the
+                paper's step, 0.2 m).
+            query_radius: a query is kept if a database frame is within this distance (m).
+            lidar_tolerance: max |LiDAR - radar| time (s) for a pair (LiDAR at 10 Hz).
+            pose_tolerance: max time (s) from the radar stamp to its pose row.
+            range_resolution: metres per range bin; 0 = by date (0.0596 before 2021-09-21,
+                0.04381 after).
+            range_offset: range (m) of bin 0 (range = bin * resolution + offset).
+            azimuth_clockwise: the encoder angle grows clockwise seen from above (pyboreas'
+                convention); set False to flip if your data says otherwise.
+            azimuth_offset: radians added to every azimuth after the conversion.
+        """
+        _choice("split", split, (*PROTOCOLS, "custom"))
+        _choice("on_error", on_error, ("raise", "skip"))
+        db, query = PROTOCOLS.get(split, ("", ""))
+        self.root = Path(root)
+        self.split_name = split
+        self.on_error = on_error
+        self.database_session = database_session or db
+        self.query_session = query_session or query
+        if not self.database_session or not self.query_session:
+            raise RegistryError(
+                "dataset 'boreas': split 'custom' needs database_session and query_session"
+            )
+        if range_resolution < 0:
+            raise RegistryError(f"dataset 'boreas': range_resolution {range_resolution} < 0")
+        self.greedy_distance = float(greedy_distance)
+        self.query_radius = float(query_radius)
+        self.lidar_tolerance = float(lidar_tolerance)
+        self.pose_tolerance = float(pose_tolerance)
+        self.range_resolution = float(range_resolution)
+        self.range_offset = float(range_offset)
+        self.azimuth_clockwise = bool(azimuth_clockwise)
+        self.azimuth_offset = float(azimuth_offset)
+        self._records: dict[str, _Record] | None = None
+        self._by_session: dict[str, list[_Record]] = {}
+        self._transforms: dict[str, np.ndarray] = {}
+        self._skipped: list[Skipped] = []
+        self._checked = False
+
+    # -- contract ---------------------------------------------------------------------------
+    @property
+    def sensors(self) -> dict[str, str]:
+        return {"lidar": "points", "radar": "polar_scan"}
+
+    @property
+    def skipped(self) -> list[Skipped]:
+        return list(self._skipped)
+
+    @property
+    def sessions(self) -> tuple[str, str]:
+        return (self.database_session, self.query_session)
+
+    def check(self) -> None:
+        if not self.root.is_dir():
+            raise DatasetError(self.root, f"dataset root not found; expected layout:\n{LAYOUT}")
+        needed = (
+            ("radar", True),
+            ("lidar", True),
+            ("applanix/radar_poses.csv", False),
+            ("calib/T_radar_lidar.txt", False),
+        )
+        for session in self.sessions:
+            for rel, is_dir in needed:
+                path = self.root / session / rel
+                if not (path.is_dir() if is_dir else path.is_file()):
+                    present = sorted(p.name for p in self.root.iterdir() if p.is_dir())[:10]
+                    raise DatasetError(
+                        path,
+                        f"missing {'folder' if is_dir else 'file'} for session '{session}'; "
+                        f"expected layout:\n{LAYOUT}\nsessions found under the root: "
+                        f"{', '.join(present) or 'none'}",
+                    )
+        self._checked = True
+
+    def split(self) -> Split:
+        self._index()
+        db_all = self._by_session[self.database_session]
+        q_all = self._by_session[self.query_session]
+        db = [db_all[i] for i in greedy_subsample(_xy(db_all), self.greedy_distance)]
+        q = [q_all[i] for i in greedy_subsample(_xy(q_all), self.greedy_distance)]
+        keep = has_neighbour(_xy(q), _xy(db), self.query_radius)
+        queries = [r for r, k in zip(q, keep, strict=True) if k]
+        meta = {
+            "dataset": "boreas",
+            "protocol": self.split_name,
+            "zero_shot": True,
+            "database_session": self.database_session,
+            "query_session": self.query_session,
+            "greedy_distance": self.greedy_distance,
+            "query_radius": self.query_radius,
+            "frames_indexed": {s: len(v) for s, v in self._by_session.items()},
+            "queries_without_database_neighbour": int((~keep).sum()),
+            "skipped": len(self._skipped),
+        }
+        paper = PAPER_SIZES.get(self.split_name)
+        if paper:
+            meta["paper_sizes"] = {"database": paper[0], "test_query": paper[1]}
+        return Split(
+            name=f"boreas-{self.split_name}",
+            database=[_split_frame(r) for r in db],
+            test_query=[_split_frame(r) for r in queries],
+            meta=meta,
+        )
+
+    def load(self, frame_id: str) -> Frame:
+        rec = self._index().get(frame_id)
+        if rec is None:
+            raise DatasetError(
+                self.root, f"unknown frame id '{frame_id}' (expected '<session>/<radar stamp>')"
+            )
+        try:
+            radar = self._read_radar(rec)
+            points = read_lidar_bin(rec.lidar_path)
+        except DatasetError as exc:
+            if self.on_error == "skip":
+                self._skipped.append(Skipped(exc.path, exc.problem))
+            raise
+        points = to_radar_z_up(points, self._transforms[rec.session])
+        return Frame(
+            id=rec.id,
+            timestamp=rec.t_ns * 1e-9,
+            pose=Pose2D(rec.x, rec.y, rec.yaw),
+            sensors={"lidar": PointCloud(points, FIELDS), "radar": radar},
+            sources=(str(rec.radar_path), str(rec.lidar_path)),
+        )
+
+    # -- reading ----------------------------------------------------------------------------
+    def _read_radar(self, rec: _Record) -> PolarScan:
+        image = read_radar_png(rec.radar_path)
+        az = to_ccw_azimuths(image.encoder_angles, self.azimuth_clockwise, self.azimuth_offset)
+        resolution = self.range_resolution or resolution_at(rec.t_ns)
+        return PolarScan(image.power, resolution, az, self.range_offset)
+
+    def _fail(self, path: Path | str, problem: str) -> None:
+        if self.on_error == "raise":
+            raise DatasetError(path, problem)
+        self._skipped.append(Skipped(str(path), problem))
+
+    # -- index ------------------------------------------------------------------------------
+    def _index(self) -> dict[str, _Record]:
+        if self._records is not None:
+            return self._records
+        if not self._checked:
+            self.check()
+        records: dict[str, _Record] = {}
+        for session in dict.fromkeys(self.sessions):
+            rows = self._index_session(session)
+            self._by_session[session] = rows
+            records.update((r.id, r) for r in rows)
+        self._records = records
+        return records
+
+    def _index_session(self, session: str) -> list[_Record]:
+        base = self.root / session
+        self._transforms[session] = read_transform(base / "calib" / "T_radar_lidar.txt")
+        poses = read_pose_table(base / "applanix" / "radar_poses.csv")
+        radar_files, odd_radar = stamped_files(base / "radar", ".png")
+        lidar_files, odd_lidar = stamped_files(base / "lidar", ".bin")
+        for path in odd_radar + odd_lidar:
+            self._fail(path, "file name is not a 16-digit (us) or 19-digit (ns) UNIX timestamp")
+        if not radar_files:
+            self._fail(base / "radar", "no <t>.png radar scans found")
+            return []
+        radar_t = np.array(sorted(radar_files), dtype=np.int64)
+        lidar_t = np.array(sorted(lidar_files), dtype=np.int64)
+        pose_idx = nearest_index(poses.t_ns, radar_t)
+        pose_gap = np.abs(poses.t_ns[pose_idx] - radar_t)
+        if len(lidar_t):
+            lidar_idx = nearest_index(lidar_t, radar_t)
+            lidar_gap = np.abs(lidar_t[lidar_idx] - radar_t)
+        else:
+            lidar_idx = np.zeros(len(radar_t), dtype=np.int64)
+            lidar_gap = np.full(len(radar_t), np.iinfo(np.int64).max)
+
+        out: list[_Record] = []
+        for i, t in enumerate(radar_t.tolist()):
+            radar_path = radar_files[t]
+            if pose_gap[i] > self.pose_tolerance * 1e9:
+                self._fail(
+                    radar_path,
+                    f"no radar_poses.csv row within {self.pose_tolerance} s "
+                    "(raise pose_tolerance or use on_error: skip)",
+                )
+                continue
+            if lidar_gap[i] > self.lidar_tolerance * 1e9:
+                self._fail(
+                    radar_path,
+                    f"no lidar scan within {self.lidar_tolerance} s "
+                    "(raise lidar_tolerance or use on_error: skip)",
+                )
+                continue
+            lidar_path = lidar_files[int(lidar_t[lidar_idx[i]])]
+            problem = _size_problem(radar_path, lidar_path)
+            if problem:
+                self._fail(*problem)
+                continue
+            j = int(pose_idx[i])
+            rec = _Record(
+                f"{session}/{radar_path.stem}",
+                session,
+                t,
+                radar_path,
+                lidar_path,
+                float(poses.x[j]),
+                float(poses.y[j]),
+                float(poses.yaw[j]),
+            )
+            out.append(rec)
+        return out
+
+
+def _size_problem(radar_path: Path, lidar_path: Path) -> tuple[Path, str] | None:
+    """A problem visible from the file sizes alone (no data read)."""
+    if radar_path.stat().st_size == 0:
+        return radar_path, "empty file"
+    problem = size_problem(lidar_path.stat().st_size)
+    return (lidar_path, problem) if problem else None
+
+
+def _choice(name: str, value: str, valid: tuple[str, ...]) -> None:
+    if value not in valid:
+        raise RegistryError(
+            f"dataset 'boreas': {name} '{value}' is not valid; valid: {', '.join(valid)}"
+        )
+
+
+def _xy(records: list[_Record]) -> np.ndarray:
+    return np.array([(r.x, r.y) for r in records], dtype=np.float64).reshape(-1, 2)
+
+
+def _split_frame(r: _Record) -> SplitFrame:
+    return SplitFrame(r.id, r.x, r.y, r.yaw, r.t_ns * 1e-9, r.session)
