@@ -1,0 +1,106 @@
+"""Readers for MulRan's Ouster ``.bin`` scans, Navtech polar ``.png`` images and poses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from mpr.errors import DatasetError
+
+OUSTER_FIELDS: tuple[str, ...] = ("x", "y", "z", "intensity", "ring")
+
+
+def read_ouster_bin(path: str | Path, beams: int = 64) -> np.ndarray:
+    """N x 5 float32 (x, y, z, intensity, ring) of an Ouster scan, invalid all-zero points
+    dropped. Points are stored column by column, ``beams`` per column, so ring = index % beams."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise DatasetError(path, f"cannot read Ouster scan ({exc.strerror or exc})") from exc
+    if len(raw) % 16:
+        raise DatasetError(
+            path,
+            f"truncated Ouster scan: {len(raw)} bytes is not a whole number of 16-byte points "
+            "(float32 x, y, z, intensity)",
+        )
+    pts = np.frombuffer(raw, dtype="<f4").reshape(-1, 4)
+    if len(pts) % beams:
+        raise DatasetError(
+            path,
+            f"truncated Ouster scan: {len(pts)} points is not a whole number of {beams}-beam "
+            "columns",
+        )
+    ring = (np.arange(len(pts)) % beams).astype(np.float32)
+    keep = ~(pts == 0.0).all(axis=1)
+    out = np.column_stack([pts[keep], ring[keep]]).astype(np.float32)
+    bad = ~np.isfinite(out[:, :3]).all(axis=1)
+    if bad.any():
+        raise DatasetError(
+            path,
+            f"{int(bad.sum())} point(s) with NaN/Inf coordinates (first at index "
+            f"{int(np.flatnonzero(keep)[np.argmax(bad)])})",
+        )
+    return out
+
+
+def read_polar_png(path: str | Path) -> np.ndarray:
+    """The 8-bit polar image as stored: rows = range bins, columns = azimuths."""
+    path = Path(path)
+    try:
+        with Image.open(path) as img:
+            img.load()
+            if img.mode not in ("L", "P", "I;16", "I"):
+                img = img.convert("L")
+            arr = np.asarray(img)
+    except (OSError, UnidentifiedImageError, ValueError) as exc:
+        raise DatasetError(path, f"unreadable radar PNG ({exc})") from exc
+    if arr.ndim != 2 or arr.size == 0:
+        raise DatasetError(path, f"radar PNG must be one grayscale channel, got shape {arr.shape}")
+    return arr.astype(np.uint8) if arr.dtype != np.uint8 else arr
+
+
+def read_global_pose(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``global_pose.csv``: (int64 ns stamps K, float64 K x 3 x 4 base_link poses), sorted."""
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise DatasetError(path, f"cannot read poses ({exc.strerror or exc})") from exc
+    stamps: list[int] = []
+    values: list[list[float]] = []
+    for no, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        parts = line.split(",")
+        if len(parts) != 13:
+            raise DatasetError(
+                path,
+                f"line {no}: {len(parts)} values; expected 13 (ns timestamp, then a row-major "
+                "3x4 [R | t] pose)",
+            )
+        try:
+            stamps.append(int(parts[0]))
+            values.append([float(v) for v in parts[1:]])
+        except ValueError:
+            raise DatasetError(path, f"line {no}: not numbers: '{line[:80]}'") from None
+    if not stamps:
+        raise DatasetError(path, "no poses")
+    t = np.array(stamps, dtype=np.int64)
+    poses = np.array(values, dtype=np.float64).reshape(-1, 3, 4)
+    if not np.isfinite(poses).all():
+        raise DatasetError(path, "NaN/Inf in poses")
+    order = np.argsort(t, kind="stable")
+    return t[order], poses[order]
+
+
+def stamps_in(folder: Path, suffix: str) -> tuple[np.ndarray, list[Path]]:
+    """Sorted int64 ns stamps (file stems) and paths of the ``suffix`` files in ``folder``."""
+    found: list[tuple[int, Path]] = []
+    for p in folder.iterdir():
+        if p.suffix == suffix and p.stem.isdigit():
+            found.append((int(p.stem), p))
+    found.sort()
+    return np.array([s for s, _ in found], dtype=np.int64), [p for _, p in found]
