@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from ..errors import DatasetError, MprError
 from .cache import CacheEntry, Stamp, encode_image, stamp_sources
@@ -70,7 +73,11 @@ class _Job:
 _STATE: dict[str, Any] = {}
 
 
-def _init_worker(pipeline: DataPipeline, jobs: list[_Job]) -> None:
+def _init_worker(pipeline: DataPipeline, jobs: list[_Job], single_thread: bool = False) -> None:
+    if single_thread:  # one process per core: no thread oversubscription inside each
+        torch = sys.modules.get("torch")
+        if torch is not None:
+            torch.set_num_threads(1)
     _STATE["pipeline"] = pipeline
     _STATE["jobs"] = jobs
     _STATE["fds"] = [os.open(j.entry.images_path, os.O_RDWR) for j in jobs]
@@ -154,10 +161,11 @@ def prepare_pipeline(
         by_path[str(path)] = len(jobs)
         jobs.append(_Job(entry, sensor))
     valid = [job.entry.valid_rows(refresh=True) for job in jobs]
+    missing = ~np.stack(valid) if jobs else np.zeros((0, len(ids)), dtype=bool)
     tasks = [
-        (row, [j for j in range(len(jobs)) if not valid[j][row]]) for row in range(len(ids))
+        (int(row), np.flatnonzero(missing[:, row]).tolist())
+        for row in np.flatnonzero(missing.any(axis=0))
     ]
-    tasks = [(row, js) for row, js in tasks if js]
     report = PrepareReport(
         frames=len(ids),
         reused=len(ids) - len(tasks),
@@ -219,7 +227,10 @@ def _run_pool(
     limit = workers * IN_FLIGHT_PER_WORKER
     queue = iter(tasks)
     with ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(pipeline, jobs)
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=_init_worker,
+        initargs=(pipeline, jobs, True),
     ) as pool:
         running: set[Future[Any]] = set()
         try:
