@@ -340,3 +340,30 @@ def test_parse_weather() -> None:
     with pytest.raises(RecipeError, match="key=value"):
         parse_weather("fog:visibility")
     assert QueryVariant().clear
+
+
+def test_cli_eval_json_and_table(world: Path, tmp_path: Path, monkeypatch) -> None:
+    import json
+
+    import yaml
+    from typer.testing import CliRunner
+
+    from mpr.cli import app, common
+
+    monkeypatch.setattr(common.console, "width", 200)
+    recipe = make_recipe(world, tmp_path)
+    path = tmp_path / "toy.yaml"
+    path.write_text(yaml.safe_dump(recipe))
+    ckpt = checkpoint_for(recipe, tmp_path / "model.pt")
+    runner = CliRunner()
+    args = ["eval", str(path), "-c", str(ckpt), "--no-track", "-o", str(tmp_path / "o")]
+    out = runner.invoke(app, [*args, "--json", "--rotate", "60", "--split", "A"])
+    assert out.exit_code == 0, out.output
+    doc = json.loads(out.stdout)
+    assert doc["metrics"]["eval.A.ar1"] == 100.0
+    assert [r["row"] for r in doc["results"]] == ["clear", "rot60"]
+    table = runner.invoke(app, [*args, "--quiet", "--set", "eval.recall_at=[1,5,10]"])
+    assert table.exit_code == 0, table.output
+    assert "AR@1" in table.stdout and "max F1" in table.stdout and "evaltoy" in table.stdout
+    bad = runner.invoke(app, [*args, "--rotate", "sixty"])
+    assert bad.exit_code == 1 and "comma-separated degrees" in bad.output

@@ -1,0 +1,135 @@
+"""``mpr eval RECIPE --checkpoint C [--rotate ...] [--weather ...] [--json] [--set ...]``."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import typer
+
+from ..errors import RecipeError
+from .apps import app
+from .common import SET_HELP, console, err_console, reports_errors
+
+
+def parse_angles(text: str | None) -> list[float] | None:
+    """``"0,60,120"`` -> ``[0.0, 60.0, 120.0]`` (degrees)."""
+    if text is None:
+        return None
+    try:
+        return [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise RecipeError(
+            f"--rotate {text!r}: expected comma-separated degrees, e.g. 0,60,120,180,240,300"
+        ) from None
+
+
+@contextlib.contextmanager
+def progress_bars(quiet: bool) -> Iterator[object]:
+    """A factory of rich progress bars (description -> (done, total) callback), or None."""
+    if quiet:
+        yield None
+        return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    bars = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+        console=err_console,
+        transient=True,
+    )
+
+    def factory(description: str):
+        task = bars.add_task(description, total=None)
+
+        def update(done: int, total: int) -> None:
+            bars.update(task, completed=done, total=total)
+
+        return update
+
+    with bars:
+        yield factory
+
+
+@app.command("eval")
+@reports_errors
+def eval_command(
+    recipe: Path = typer.Argument(..., help="Recipe YAML file."),
+    checkpoint: Path | None = typer.Option(
+        None, "--checkpoint", "-c", help="mpr checkpoint to evaluate (without it: untrained)."
+    ),
+    overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+    split: list[str] = typer.Option([], "--split", help="Only these data.test labels."),
+    rotate: str | None = typer.Option(
+        None, "--rotate", help="Also rotate every query by these degrees: 0,60,120,180,240,300."
+    ),
+    weather: list[str] = typer.Option(
+        [], "--weather", help="Weather on the queries, NAME:key=value,... (repeatable)."
+    ),
+    compare_precision: bool = typer.Option(
+        False, "--compare-precision", help="Also run the other precision (fp32/bf16)."
+    ),
+    precision: str | None = typer.Option(None, "--precision", help="fp32 | bf16."),
+    device: str | None = typer.Option(None, "--device", help="auto | cpu | cuda[:N]."),
+    run: str | None = typer.Option(
+        None, "--run", help="Log to this MLflow run (e.g. the training run) instead of a new one."
+    ),
+    no_track: bool = typer.Option(False, "--no-track", help="Do not log to MLflow."),
+    tracking_uri: str | None = typer.Option(None, "--tracking-uri", help="MLflow tracking URI."),
+    output: Path | None = typer.Option(None, "--output", "-o", help="Folder for CSVs and plots."),
+    as_json: bool = typer.Option(False, "--json", help="Print every metric as JSON."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+) -> None:
+    """Evaluate a checkpoint on every test split of the recipe (AR@N, max F1, PR-AUC)."""
+    from ..evaluation import evaluate
+    from ..evaluation.report import results_table
+    from ..recipe import load_recipe
+    from ..validate import check_recipe
+
+    resolved = load_recipe(recipe, overrides)
+    problems = check_recipe(resolved)
+    if problems:
+        listed = "\n  ".join(str(p) for p in problems)
+        raise RecipeError(f"{recipe}: {len(problems)} problem(s):\n  {listed}")
+    with progress_bars(quiet or as_json) as bars:
+        report = evaluate(
+            resolved.data,
+            checkpoint=checkpoint,
+            splits=split or None,
+            rotate=parse_angles(rotate),
+            weather=weather or None,
+            compare_precision=compare_precision,
+            precision=precision,
+            device=device,
+            output_dir=output,
+            track=not no_track,
+            run_id=run,
+            tracking_uri=tracking_uri,
+            progress=bars,  # type: ignore[arg-type]
+        )
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), indent=2, default=str))
+        return
+    console.print(results_table(report))
+    for note in report.notes:
+        err_console.print(f"[yellow]note:[/] {note}", highlight=False)
+    for split_name in report.splits:
+        delta = report.metrics().get(f"eval.{split_name}.bf16_delta_ar1")
+        if delta is not None:
+            console.print(f"{split_name}: AR@1 bf16 - fp32 = {delta:+.2f} points", highlight=False)
+    console.print(f"per-query results and plots: {report.output_dir}", highlight=False)
+    if report.run_id:
+        console.print(f"MLflow run: {report.run_id}", highlight=False)

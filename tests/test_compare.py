@@ -1,0 +1,89 @@
+"""``mpr compare``: sorted by the metric, only differing params, filters, CSV."""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+
+import pytest
+from typer.testing import CliRunner
+
+from mpr.cli import app
+from mpr.evaluation.compare import compare_runs, differing
+from mpr.tracking import Tracker, TrackingError
+
+
+def recipe(name: str, lr: float, margin: float = 0.5) -> dict:
+    return {
+        "name": name,
+        "seed": 0,
+        "train": {"lr": lr, "epochs": 12},
+        "losses": [{"name": "lazy_triplet", "margin": margin}],
+    }
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> str:
+    uri = f"sqlite:///{tmp_path_factory.mktemp('mlflow') / 'mlflow.db'}"
+    runs = [
+        ("lr-small", 1e-5, 0.5, 91.0),
+        ("lr-default", 5e-5, 0.5, 97.5),
+        ("lr-big", 1e-4, 0.3, 95.0),
+        ("no-eval", 5e-5, 0.5, None),
+    ]
+    for run_name, lr, margin, ar1 in runs:
+        with Tracker(recipe("ablation", lr, margin), uri=uri, run_name=run_name) as t:
+            if ar1 is not None:
+                t.log_metrics({"eval.ar1": ar1, "eval.max_f1": ar1 / 100})
+        time.sleep(0.01)
+    with Tracker(recipe("later", 5e-5), uri=uri, run_name="other") as t:
+        t.log_metrics({"eval.ar1": 50.0})
+    return uri
+
+
+def test_sorted_by_metric_with_only_differing_params(store: str) -> None:
+    result = compare_runs("ablation", tracking_uri=store)
+    assert [r.name for r in result.runs] == ["lr-default", "lr-big", "lr-small", "no-eval"]
+    assert result.differing_params == ["losses.0.margin", "train.lr"]
+    assert result.metric_columns == ["eval.ar1", "eval.max_f1"]
+    assert result.records()[0][4] == 97.5
+
+
+def test_filter_and_other_metric(store: str) -> None:
+    result = compare_runs("ablation", "eval.max_f1", "params.`train.lr` = '5e-05'", store)
+    assert [r.name for r in result.runs] == ["lr-default", "no-eval"]
+    assert result.differing_params == []  # same params; metrics are not params
+    with pytest.raises(TrackingError, match="cannot search runs"):
+        compare_runs("ablation", filter_string="params.x ~~ 1", tracking_uri=store)
+
+
+def test_default_is_latest_experiment_and_all(store: str) -> None:
+    assert compare_runs(tracking_uri=store).experiments == ["later"]
+    both = compare_runs("*", tracking_uri=store)
+    assert set(both.experiments) >= {"ablation", "later"}
+    assert len(both.runs) == 5
+    with pytest.raises(TrackingError, match="experiments: .*ablation, later"):
+        compare_runs("nope", tracking_uri=store)
+
+
+def test_differing_counts_missing_keys() -> None:
+    assert differing([{"a": "1", "b": "2"}, {"a": "1"}, {"a": "1", "b": "2"}]) == ["b"]
+
+
+def test_cli_table_and_csv(store: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    from mpr.cli import common
+
+    monkeypatch.setattr(common.console, "width", 250)
+    runner = CliRunner()
+    out = runner.invoke(app, ["compare", "-e", "ablation", "--tracking-uri", store, "--csv"])
+    assert out.exit_code == 0, out.output
+    rows = list(csv.reader(io.StringIO(out.stdout)))
+    assert rows[0][:5] == ["run", "run_id", "experiment", "status", "eval.ar1"]
+    assert rows[0][-2:] == ["losses.0.margin", "train.lr"]
+    assert [r[0] for r in rows[1:]] == ["lr-default", "lr-big", "lr-small", "no-eval"]
+    table = runner.invoke(app, ["compare", "-e", "ablation", "--tracking-uri", store])
+    assert table.exit_code == 0, table.output
+    assert "train.lr" in table.stdout and "epochs" not in table.stdout
+    bad = runner.invoke(app, ["compare", "-e", "nope", "--tracking-uri", store])
+    assert bad.exit_code == 1
