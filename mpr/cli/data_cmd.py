@@ -132,11 +132,14 @@ def prepare(
                 workers, progress=lambda done, total, t=task: bar.update(t, completed=done)
             )
             rendered += report.rendered
+            speed = (
+                f" ({report.frames_per_second:.1f} frames/s, {report.workers} workers)"
+                if report.rendered
+                else ""
+            )
             bar.console.print(
                 f"[bold]{name}[/]: {report.frames} frames, {report.rendered} rendered, "
-                f"{report.reused} reused in {report.seconds:.1f} s "
-                f"({report.frames_per_second:.1f} frames/s, {report.workers} workers) "
-                f"-> {pipe.folder}",
+                f"{report.reused} reused in {report.seconds:.1f} s{speed} -> {pipe.folder}",
                 highlight=False,
             )
     seconds = time.monotonic() - start
