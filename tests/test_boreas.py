@@ -311,3 +311,46 @@ def test_odd_file_names_named(root: Path) -> None:
     assert str(odd) in str(err.value)
     ds = Boreas(root=str(root), on_error="skip")
     assert len(ds.split().database) == 5 and ds.skipped[0].item == str(odd)
+
+
+def test_radar_and_lidar_land_in_the_same_bev_cell(tmp_path: Path) -> None:
+    """A target 41 m to the right seen by both sensors renders into one polar BEV cell."""
+    from mpr import get_registries
+
+    write_session(tmp_path, DB, line(1, 1.0), T_DB)
+    write_session(tmp_path, SNOW, line(1, 1.0), T_SNOW)
+    # LiDAR (z-up, y left) -> radar (z-down, y right): no offset, no yaw.
+    bw.transform_txt(tmp_path / DB / "calib" / "T_radar_lidar.txt", np.diag([1.0, -1, -1, 1]))
+    power = np.zeros((400, 800), np.uint8)
+    row = 100  # encoder 1400 = a quarter turn clockwise = to the right
+    power[row, int(round((41.0 + 0.31) / 0.0596))] = 255
+    bw.radar_png(
+        tmp_path / DB / "radar" / f"{T_DB}.png", power, np.full(400, T_DB), np.arange(400) * 14
+    )
+    target = [[0.0, -41.0, 0.0, 1.0, 0.0, 0.0]]  # 41 m to the right in the z-up LiDAR frame
+    bw.lidar_bin(tmp_path / DB / "lidar" / f"{T_DB - 30_000}.bin", np.array(target))
+    frame = Boreas(root=str(tmp_path)).load(f"{DB}/{T_DB}")
+    bev = get_registries().representations.build(
+        {"name": "polar_bev", "rows": 50, "cols": 225, "max_range": 80.0}
+    )
+    radar_img = bev.render(frame.sensors["radar"])[0]
+    lidar_img = bev.render(frame.sensors["lidar"])[0]
+    cell = np.unravel_index(np.argmax(lidar_img), lidar_img.shape)
+    assert np.unravel_index(np.argmax(radar_img), radar_img.shape) == cell
+    assert cell[0] == 25
+
+
+def test_recipe_pipeline_renders_boreas_frames(root: Path, tmp_path: Path) -> None:
+    from mpr.data.pipeline import DataPipeline
+    from mpr.recipe import load_recipe
+
+    recipe = Path(__file__).parents[1] / "recipes" / "boreas" / "boreas.yaml"
+    sets = [f"data.test.{label}.root={root}" for label in ("Bor-Snow", "Bor-Rain")]
+    data = load_recipe(recipe, sets).data
+    assert data["data"]["train"] is None
+    for label, session in (("Bor-Snow", SNOW), ("Bor-Rain", RAIN)):
+        pipe = DataPipeline(data, data["data"]["test"][label], cache_dir=tmp_path / "cache")
+        assert {f.session for f in pipe.split.test_query} == {session}
+        images = pipe.images(pipe.ids[:2])
+        assert images["lidar"].shape == (2, 1, 200, 900)
+        assert images["radar"].shape == (2, 1, 50, 225)

@@ -347,3 +347,44 @@ def test_malformed_ins_named(root: Path) -> None:
 def test_unknown_frame_id(root: Path) -> None:
     with pytest.raises(DatasetError, match="unknown frame id"):
         OxfordRadarRobotCar(root=str(root)).load("2019/123")
+
+
+def test_radar_and_lidar_land_in_the_same_bev_cell(tmp_path: Path) -> None:
+    """A target 41 m to the right seen by both sensors renders into one polar BEV cell."""
+    from mpr import get_registries
+
+    write_session(tmp_path, DB, line(1, 1.0))
+    write_session(tmp_path, QUERY, line(1, 1.0), t0=T0 + 10**9)
+    for name in ("radar", "velodyne_left"):
+        ow.extrinsics_txt(tmp_path / "extrinsics" / f"{name}.txt", (0, 0, 0, 0, 0, 0))
+    power = np.zeros((400, 1100), np.uint8)
+    row = 100  # encoder 1400 of 5600: a quarter turn clockwise = to the right
+    power[row, int(round((41.0 - 0.0216) / 0.0432))] = 255
+    encoder = np.arange(400) * 14
+    ow.radar_png(tmp_path / DB / "radar" / f"{T0}.png", power, np.full(400, T0), encoder)
+    # In the z-down SDK frame (y to the right), 41 m to the right is +y.
+    ow.velodyne_bin(tmp_path / DB / "velodyne_left" / f"{T0 + 10_000}.bin", [[0, 41.0, 0, 1]])
+    frame = OxfordRadarRobotCar(root=str(tmp_path)).load(f"{DB}/{T0}")
+    bev = get_registries().representations.build(
+        {"name": "polar_bev", "rows": 50, "cols": 225, "max_range": 80.0}
+    )
+    radar_img = bev.render(frame.sensors["radar"])[0]
+    lidar_img = bev.render(frame.sensors["lidar"])[0]
+    cell = np.unravel_index(np.argmax(lidar_img), lidar_img.shape)
+    assert np.unravel_index(np.argmax(radar_img), radar_img.shape) == cell
+    assert cell[0] == 25  # 41 m of 80 m over 50 rows (1.6 m each)
+
+
+def test_recipe_pipeline_renders_oxford_frames(root: Path, tmp_path: Path) -> None:
+    from mpr.data.pipeline import DataPipeline
+    from mpr.recipe import load_recipe
+
+    recipe = Path(__file__).parents[1] / "recipes" / "oxford" / "radar_robotcar.yaml"
+    data = load_recipe(recipe, [f"data.test.Oxford-Rain.root={root}"]).data
+    assert data["data"]["train"] is None
+    pipe = DataPipeline(data, data["data"]["test"]["Oxford-Rain"], cache_dir=tmp_path / "cache")
+    assert pipe.split.meta["database_session"] == DB
+    images = pipe.images(pipe.ids[:2])
+    assert images["lidar"].shape == (2, 1, 200, 900)
+    assert images["radar"].shape == (2, 1, 50, 225)
+    assert images["radar"].max() > 0

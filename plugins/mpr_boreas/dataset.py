@@ -179,7 +179,6 @@ class Boreas(Dataset):
             "query_radius": self.query_radius,
             "frames_indexed": {s: len(v) for s, v in self._by_session.items()},
             "queries_without_database_neighbour": int((~keep).sum()),
-            "skipped": len(self._skipped),
         }
         paper = PAPER_SIZES.get(self.split_name)
         if paper:

@@ -207,7 +207,6 @@ class OxfordRadarRobotCar(Dataset):
             "query_radius": self.query_radius,
             "frames_indexed": {s: len(v) for s, v in self._by_session.items()},
             "queries_without_database_neighbour": int((~keep).sum()),
-            "skipped": len(self._skipped),
             "extrinsics": dict(self._extrinsics_sources),
             "pose_source": self.pose_source,
         }
