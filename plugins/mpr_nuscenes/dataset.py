@@ -46,7 +46,9 @@ class NuScenesDataset(Dataset):
     channel's ``radar_sweeps`` sweeps, filtered and ego-motion compensated into the keyframe
     LIDAR_TOP frame (fields x, y, z, rcs, vx, vy, vx_comp, vy_comp, dyn_prop, ambig_state,
     invalid_state, pdh0, time_lag (s), channel (index into ``radar_channels``)). Pose: the
-    LIDAR_TOP ego pose (translation x, y; yaw of its quaternion).
+    LIDAR_TOP ego pose (translation x, y; yaw of its quaternion). The sensor data stay in the
+    LIDAR_TOP frame as the devkit and the reference use it: nuScenes mounts that LiDAR turned
+    by about -90 deg, so its +x points to the car's right (z up).
 
     Splits: ``boston-seaport`` (training + test), ``singapore-onenorth``,
     ``singapore-queenstown`` (test only), ``generic`` (any ``location`` with its ``day_cut``).
