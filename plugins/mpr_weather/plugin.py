@@ -1,0 +1,17 @@
+"""Registers the weather augmentations (LiDAR fog, rain, snow; radar rain/snow)."""
+
+from __future__ import annotations
+
+from mpr import hookimpl
+
+
+@hookimpl
+def mpr_register_components(registries) -> None:  # type: ignore[no-untyped-def]
+    from .fog import Fog
+    from .precipitation import Rain, Snow
+    from .radar import RadarWeather
+
+    registries.augmentations.register("fog", Fog)
+    registries.augmentations.register("rain", Rain)
+    registries.augmentations.register("snow", Snow)
+    registries.augmentations.register("radar_weather", RadarWeather)
