@@ -354,3 +354,16 @@ def test_recipe_pipeline_renders_boreas_frames(root: Path, tmp_path: Path) -> No
         images = pipe.images(pipe.ids[:2])
         assert images["lidar"].shape == (2, 1, 200, 900)
         assert images["radar"].shape == (2, 1, 50, 225)
+
+
+def test_header_check_finds_bad_png_while_indexing(root: Path) -> None:
+    from PIL import Image
+
+    path = root / DB / "radar" / f"{T_DB + 250_000}.png"
+    Image.fromarray(np.zeros((4, 11), np.uint8), mode="L").save(path)
+    assert len(Boreas(root=str(root)).split().database) == 5  # found at load only
+    with pytest.raises(DatasetError, match="no range bins") as err:
+        Boreas(root=str(root), check_headers=True).split()
+    assert str(path) in str(err.value)
+    ds = Boreas(root=str(root), check_headers=True, on_error="skip")
+    assert len(ds.split().database) == 4 and [s.item for s in ds.skipped] == [str(path)]

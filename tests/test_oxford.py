@@ -388,3 +388,15 @@ def test_recipe_pipeline_renders_oxford_frames(root: Path, tmp_path: Path) -> No
     assert images["lidar"].shape == (2, 1, 200, 900)
     assert images["radar"].shape == (2, 1, 50, 225)
     assert images["radar"].max() > 0
+
+
+def test_header_check_finds_bad_png_while_indexing(root: Path) -> None:
+    path = root / DB / "radar" / f"{T0}.png"
+    path.write_bytes(b"not a png at all")
+    assert OxfordRadarRobotCar(root=str(root)).split().database[0].id == f"{DB}/{T0}"  # unchecked
+    with pytest.raises(DatasetError, match="unreadable PNG") as err:
+        OxfordRadarRobotCar(root=str(root), check_headers=True).split()
+    assert str(path) in str(err.value)
+    ds = OxfordRadarRobotCar(root=str(root), check_headers=True, on_error="skip")
+    assert f"{DB}/{T0}" not in {f.id for f in ds.split().database}
+    assert [s.item for s in ds.skipped] == [str(path)]

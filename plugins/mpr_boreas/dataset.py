@@ -20,7 +20,7 @@ from mpr.frames import Frame, PointCloud, PolarScan, Pose2D
 from .calib import read_transform, to_radar_z_up
 from .lidar import FIELDS, read_lidar_bin, size_problem
 from .poses import read_pose_table
-from .radar import read_radar_png, resolution_at, to_ccw_azimuths
+from .radar import png_header_problem, read_radar_png, resolution_at, to_ccw_azimuths
 from .timestamps import nearest_index, stamped_files
 
 DATABASE = "boreas-2020-12-18-13-44"
@@ -77,6 +77,7 @@ class Boreas(Dataset):
         range_offset: float = -0.31,
         azimuth_clockwise: bool = True,
         azimuth_offset: float = 0.0,
+        check_headers: bool = False,
     ) -> None:
         """
         Args:
@@ -97,6 +98,9 @@ class Boreas(Dataset):
             azimuth_clockwise: the encoder angle grows clockwise seen from above (pyboreas'
                 convention); set False to flip if your data says otherwise.
             azimuth_offset: radians added to every azimuth after the conversion.
+            check_headers: also read every radar PNG's header while indexing, so that
+                non-PNG or wrongly shaped files are reported (or skipped) before work starts
+                (about 0.1 ms per file from a warm disk cache); without it they fail at load.
         """
         _choice("split", split, (*PROTOCOLS, "custom"))
         _choice("on_error", on_error, ("raise", "skip"))
@@ -120,6 +124,7 @@ class Boreas(Dataset):
         self.range_offset = float(range_offset)
         self.azimuth_clockwise = bool(azimuth_clockwise)
         self.azimuth_offset = float(azimuth_offset)
+        self.check_headers = bool(check_headers)
         self._records: dict[str, _Record] | None = None
         self._by_session: dict[str, list[_Record]] = {}
         self._transforms: dict[str, np.ndarray] = {}
@@ -279,6 +284,9 @@ class Boreas(Dataset):
                 continue
             lidar_path = lidar_files[int(lidar_t[lidar_idx[i]])]
             problem = _size_problem(radar_path, lidar_path)
+            if problem is None and self.check_headers:
+                header = png_header_problem(radar_path)
+                problem = (radar_path, header) if header else None
             if problem:
                 self._fail(*problem)
                 continue

@@ -70,3 +70,17 @@ def to_ccw_azimuths(encoder_angles: np.ndarray, clockwise: bool, offset: float) 
     """
     az = -encoder_angles if clockwise else encoder_angles
     return np.mod(az + offset, 2.0 * math.pi)
+
+
+def png_header_problem(path: Path) -> str | None:
+    """Why ``path`` is not a usable polar PNG, judged from its header alone."""
+    try:
+        with Image.open(path) as img:
+            mode, width = img.mode, img.size[0]
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        return f"unreadable PNG ({exc})"
+    if mode != "L":
+        return f"expected an 8-bit grayscale PNG, got mode {mode}"
+    if width <= META_COLUMNS:
+        return f"PNG is {width} columns wide: no range bins after the {META_COLUMNS} metadata"
+    return None

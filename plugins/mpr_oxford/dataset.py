@@ -20,9 +20,15 @@ from mpr.errors import DatasetError, RegistryError
 from mpr.frames import Frame, PointCloud, PolarScan, Pose2D
 
 from .extrinsics import radar_from_lidar, sensor_extrinsics, to_radar_z_up
-from .navtech import decode_navtech, read_grayscale_png, to_ccw_azimuths
+from .navtech import (
+    META_COLUMNS,
+    decode_navtech,
+    png_header_problem,
+    read_grayscale_png,
+    to_ccw_azimuths,
+)
 from .poses import PoseTrack, nearest_gap_us, nearest_index, read_gps, read_ins
-from .velodyne import FIELDS, read_velodyne
+from .velodyne import FIELDS, RAW_ROWS, read_velodyne
 
 #: Named protocols: database (clear) and query (adverse weather) sessions.
 PROTOCOLS: dict[str, tuple[str, str]] = {
@@ -95,6 +101,7 @@ class OxfordRadarRobotCar(Dataset):
         invalid_rows: str = "drop",
         azimuth_clockwise: bool = True,
         azimuth_offset: float = 0.0,
+        check_headers: bool = False,
     ) -> None:
         """
         Args:
@@ -120,6 +127,9 @@ class OxfordRadarRobotCar(Dataset):
             azimuth_clockwise: the encoder angle grows clockwise seen from above (SDK
                 convention); set False to flip if your data says otherwise.
             azimuth_offset: radians added to every azimuth after the conversion.
+            check_headers: also read every PNG's header while indexing, so that non-PNG or
+                wrongly shaped files are reported (or skipped) before work starts (about
+                0.1 ms per file from a warm disk cache); without it they fail at load.
         """
         _choice("split", split, (*PROTOCOLS, "custom"))
         _choice("on_error", on_error, ("raise", "skip"))
@@ -149,6 +159,7 @@ class OxfordRadarRobotCar(Dataset):
         self.invalid_rows = invalid_rows
         self.azimuth_clockwise = bool(azimuth_clockwise)
         self.azimuth_offset = float(azimuth_offset)
+        self.check_headers = bool(check_headers)
         self._records: dict[str, _Record] | None = None
         self._by_session: dict[str, list[_Record]] = {}
         self._transforms: dict[str, np.ndarray] = {}
@@ -320,6 +331,8 @@ class OxfordRadarRobotCar(Dataset):
                 continue
             lidar_path = lidar_files[int(lidar_t[lidar_idx[i]])]
             problem = _cheap_problem(radar_path) or _cheap_problem(lidar_path)
+            if problem is None and self.check_headers:
+                problem = _header_problem(radar_path, lidar_path)
             if problem:
                 self._fail(*problem)
                 continue
@@ -338,6 +351,17 @@ def _cheap_problem(path: Path) -> tuple[Path, str] | None:
             f"truncated: {size} bytes is not a multiple of 16 "
             "(4 float32 values per point: x, y, z, intensity, planar)"
         )
+    return None
+
+
+def _header_problem(radar_path: Path, lidar_path: Path) -> tuple[Path, str] | None:
+    problem = png_header_problem(radar_path, min_width=META_COLUMNS + 1)
+    if problem:
+        return radar_path, problem
+    if lidar_path.suffix == ".png":
+        problem = png_header_problem(lidar_path, height=RAW_ROWS)
+        if problem:
+            return lidar_path, problem
     return None
 
 

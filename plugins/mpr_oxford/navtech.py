@@ -71,3 +71,19 @@ def to_ccw_azimuths(encoder_angles: np.ndarray, clockwise: bool, offset: float) 
     """
     az = -encoder_angles if clockwise else encoder_angles
     return np.mod(az + offset, 2.0 * math.pi)
+
+
+def png_header_problem(path: Path, min_width: int = 0, height: int | None = None) -> str | None:
+    """Why ``path`` is not a usable 8-bit grayscale PNG, judged from its header alone."""
+    try:
+        with Image.open(path) as img:
+            mode, (width, rows) = img.mode, img.size
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        return f"unreadable PNG ({exc})"
+    if mode != "L":
+        return f"expected an 8-bit grayscale PNG, got mode {mode}"
+    if width < min_width:
+        return f"PNG is {width} columns wide: expected at least {min_width}"
+    if height is not None and rows != height:
+        return f"PNG has {rows} rows: expected {height}"
+    return None
