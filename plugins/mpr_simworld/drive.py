@@ -22,6 +22,9 @@ class Trajectory:
     speed: np.ndarray
     yaw_rate: np.ndarray
 
+    def __post_init__(self) -> None:
+        self._yaw_unwrapped = np.unwrap(self.yaw)
+
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
@@ -30,7 +33,7 @@ class Trajectory:
         t = np.asarray(t, np.float64)
         x = np.interp(t, self.t, self.xy[:, 0])
         y = np.interp(t, self.t, self.xy[:, 1])
-        yaw = np.interp(t, self.t, np.unwrap(self.yaw))
+        yaw = np.interp(t, self.t, self._yaw_unwrapped)
         return (
             np.stack([x, y], -1),
             (yaw + np.pi) % (2 * np.pi) - np.pi,

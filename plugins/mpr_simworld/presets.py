@@ -1,0 +1,97 @@
+"""The presets of ``mpr data synth``: town size, route, sessions and sensor resolution."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from mpr.errors import MprError
+
+from .world import WorldConfig
+
+
+@dataclass(frozen=True)
+class SessionSpec:
+    """One drive: a sequence of legs along the shared route, on one day.
+
+    A leg (start, end, lane) drives the route between two fractions of its length (end <
+    start drives it backwards, i.e. with the opposite heading) in lane 0 (inner) or 1 (outer).
+    ``change`` scales how much the scene differs from the database session (0 = identical).
+    """
+
+    name: str
+    role: str  # database | train_query | test_query
+    day: int
+    hour: float
+    legs: tuple[tuple[float, float, int], ...]
+    change: float = 1.0
+    traffic: int = 6
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Everything a preset fixes besides the seed and the output format."""
+
+    name: str
+    world: WorldConfig
+    route_length: float  # metres of the database route
+    sessions: tuple[SessionSpec, ...]
+    keyframe_every: int = 5  # poses at 10 Hz; every n-th one is a keyframe
+    speed: float = 9.0  # m/s cruising speed
+    ouster_azimuths: int = 1024
+    nuscenes_azimuths: int = 1084
+    radar_range_bins: int = 3360
+    radar_max_range: float = 160.0
+    scene_samples: int = 40  # keyframes per nuScenes scene
+    radar_sweeps: int = 7  # single-chip radar sweeps per keyframe and channel
+    day_cut: float = 1.0  # test-query sessions start on this day or later
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+def _sessions(test_repeat: int) -> tuple[SessionSpec, ...]:
+    out = [
+        SessionSpec("Sim01", "database", 0, 9.0, ((0.0, 1.0, 0),), change=0.0),
+        SessionSpec("Sim02", "train_query", 0, 15.0, ((0.0, 0.7, 1),)),
+        SessionSpec("Sim03", "test_query", 2, 10.0, ((0.0, 1.0, 1), (1.0, 0.55, 0))),
+    ]
+    for i in range(1, test_repeat):
+        out.append(
+            SessionSpec(f"Sim{3 + i:02d}", "test_query", 2 + i, 11.0,
+                        ((1.0, 0.0, 0),) if i % 2 else ((0.0, 1.0, 0),))
+        )  # fmt: skip
+    return tuple(out)
+
+
+PRESETS: dict[str, Preset] = {
+    "quickstart": Preset(
+        name="quickstart",
+        world=WorldConfig(blocks_x=4, blocks_y=3),
+        route_length=1000.0,
+        sessions=_sessions(1),
+        keyframe_every=7,
+        ouster_azimuths=256,
+        nuscenes_azimuths=360,
+        radar_range_bins=3360,
+        radar_max_range=120.0,
+        radar_sweeps=7,
+    ),
+    "benchmark": Preset(
+        name="benchmark",
+        world=WorldConfig(blocks_x=8, blocks_y=6),
+        route_length=5000.0,
+        sessions=_sessions(3),
+        keyframe_every=5,
+        ouster_azimuths=1024,
+        nuscenes_azimuths=1084,
+        radar_range_bins=3360,
+        radar_max_range=160.0,
+    ),
+}
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise MprError(
+            f"unknown simworld preset '{name}'; valid: {', '.join(PRESETS)}"
+        ) from None
