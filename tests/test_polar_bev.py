@@ -128,6 +128,10 @@ def test_voxel_downsampling_matches_a_naive_centroid_grid() -> None:
     assert ours.shape == naive.shape
     np.testing.assert_allclose(ours, naive, atol=1e-5)
     assert voxel_downsample(xyz, 0.0) is xyz
+    # A finite but absurd z (no height band) takes the slow grouping path, same voxels.
+    outlier = np.concatenate([xyz, [[0.0, 0.0, 1e30]]]).astype(np.float32)
+    far = voxel_downsample(outlier, size)
+    assert len(far) == len(naive) + 1 and far[:, 2].max() == np.float32(1e30)
 
 
 def test_voxel_setting_counts_voxels_not_points() -> None:

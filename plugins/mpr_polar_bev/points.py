@@ -5,6 +5,8 @@ Everything is vectorised; the only per-call allocations are a handful of N-eleme
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -55,17 +57,18 @@ def voxel_downsample(xyz: np.ndarray, voxel_size: float) -> np.ndarray:
     if len(xyz) == 0 or voxel_size <= 0:
         return xyz
     inv = np.float32(1.0 / voxel_size)
+    lows = [float(xyz[:, a].min()) for a in range(3)]  # per column: axis-0 reductions of
+    highs = [float(xyz[:, a].max()) for a in range(3)]  # N x 3 arrays are slow
+    sizes = [int((hi - lo) / voxel_size) + 2 for lo, hi in zip(lows, highs, strict=True)]
+    if math.prod(sizes) >= 1 << 62:  # absurd extents (e.g. unbounded garbage z): no int keys
+        return _voxel_centroids_by_rows(xyz, voxel_size, lows)
     key = np.zeros(len(xyz), dtype=np.int64)
-    n_keys = 1
-    for axis in range(3):  # per column: reductions along axis 0 of N x 3 arrays are slow
-        column = xyz[:, axis]
-        origin = np.float32(float(column.min()) - 0.5 * voxel_size)
-        index = ((column - origin) * inv).astype(np.int64)  # >= 0, so truncation = floor
-        size = int(index.max()) + 1
-        key *= size
+    for axis in range(3):
+        origin = np.float32(lows[axis] - 0.5 * voxel_size)
+        index = ((xyz[:, axis] - origin) * inv).astype(np.int64)  # >= 0: truncation = floor
+        key *= sizes[axis]
         key += index
-        n_keys *= size
-    order = _argsort_keys(key, n_keys)
+    order = _argsort_keys(key, math.prod(sizes))
     sorted_key = key[order]
     starts = np.empty(len(key), dtype=bool)
     starts[0] = True
@@ -78,6 +81,18 @@ def voxel_downsample(xyz: np.ndarray, voxel_size: float) -> np.ndarray:
     for axis in range(3):
         out[:, axis] = np.bincount(group, weights=pts[:, axis], minlength=n_groups) / counts
     return out
+
+
+def _voxel_centroids_by_rows(xyz: np.ndarray, voxel_size: float, lows: list[float]) -> np.ndarray:
+    """The same centroids grouped with ``np.unique`` over float voxel-index rows (slow path)."""
+    origin = np.asarray(lows, dtype=np.float64) - 0.5 * voxel_size
+    index = np.floor((xyz.astype(np.float64) - origin) / voxel_size)
+    _, group = np.unique(index, axis=0, return_inverse=True)
+    group = group.ravel()
+    counts = np.bincount(group).astype(np.float64)
+    return np.stack(
+        [np.bincount(group, weights=xyz[:, a]) / counts for a in range(3)], axis=1
+    ).astype(np.float32)
 
 
 def _argsort_keys(key: np.ndarray, n_keys: int) -> np.ndarray:
