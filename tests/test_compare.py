@@ -51,7 +51,7 @@ def test_sorted_by_metric_with_only_differing_params(store: str) -> None:
 
 
 def test_filter_and_other_metric(store: str) -> None:
-    result = compare_runs("ablation", "eval.max_f1", "params.`train.lr` = '5e-05'", store)
+    result = compare_runs("ablation", "eval.max_f1", "params.train.lr = '5e-05'", store)
     assert [r.name for r in result.runs] == ["lr-default", "no-eval"]
     assert result.differing_params == []  # same params; metrics are not params
     with pytest.raises(TrackingError, match="cannot search runs"):

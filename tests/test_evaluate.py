@@ -251,6 +251,8 @@ def test_evaluate_checkpoint_tracks_everything(world: Path, tmp_path: Path, stor
     assert {"eval/pr_A.png", "eval/recall_B.png", "eval/trajectory_A.png"} <= names
     assert {"eval/queries_A.csv", "eval/metrics.json"} <= names
     assert "recipe.yaml" in {a.path for a in client.list_artifacts(report.run_id)}
+    ckpts = {a.path for a in client.list_artifacts(report.run_id, "checkpoint")}
+    assert ckpts == {"checkpoint/model.pt"}
 
 
 def test_rotation_rows_rounded_and_honest(world: Path, tmp_path: Path) -> None:

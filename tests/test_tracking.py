@@ -151,9 +151,20 @@ print(t.run_id, flush=True)
 
 
 def run_script(uri: str, body: str, sigterm: bool = False) -> tuple[str, int]:
+    from importlib import metadata
+
+    from mpr.plugins import DISABLE_ENV
+
     code = textwrap.dedent(SCRIPT.format(uri=uri, body=body))
+    # plugin versions are irrelevant here; skipping plugin imports keeps the child quick
+    names = ",".join(ep.name for ep in metadata.entry_points(group="mpr"))
+    env = {**os.environ, DISABLE_ENV: names}
     proc = subprocess.Popen(
-        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [sys.executable, "-c", code],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     assert proc.stdout is not None
     run_id = proc.stdout.readline().strip()

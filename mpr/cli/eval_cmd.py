@@ -88,6 +88,9 @@ def eval_command(
         None, "--run", help="Log to this MLflow run (e.g. the training run) instead of a new one."
     ),
     no_track: bool = typer.Option(False, "--no-track", help="Do not log to MLflow."),
+    no_log_checkpoint: bool = typer.Option(
+        False, "--no-log-checkpoint", help="Do not copy the checkpoint into a new eval run."
+    ),
     tracking_uri: str | None = typer.Option(None, "--tracking-uri", help="MLflow tracking URI."),
     output: Path | None = typer.Option(None, "--output", "-o", help="Folder for CSVs and plots."),
     as_json: bool = typer.Option(False, "--json", help="Print every metric as JSON."),
@@ -118,6 +121,7 @@ def eval_command(
             track=not no_track,
             run_id=run,
             tracking_uri=tracking_uri,
+            log_checkpoint=not no_log_checkpoint,
             progress=bars,  # type: ignore[arg-type]
         )
     if as_json:

@@ -305,6 +305,7 @@ def evaluate(
     track: bool = True,
     run_id: str | None = None,
     tracking_uri: str | None = None,
+    log_checkpoint: bool = True,
     registries: Registries | None = None,
     progress: ProgressFactory | None = None,
 ) -> EvalReport:
@@ -315,7 +316,8 @@ def evaluate(
     says so). ``rotate`` (degrees) and ``weather`` (``"fog:visibility=50"`` strings or
     augmentation configs) default to ``eval.rotate`` / ``eval.query_augmentations``.
     Results go to MLflow (a new run tagged ``mpr.kind=eval``, or ``run_id``'s run) unless
-    ``track`` is False or the recipe disables tracking.
+    ``track`` is False or the recipe disables tracking; a new eval run also gets the
+    checkpoint file as an artifact (``checkpoint/``) unless ``log_checkpoint`` is False.
     """
     from ..devices import check_precision, prepare_model, resolve_device, seed_everything
 
@@ -396,6 +398,8 @@ def evaluate(
                 progress,
             )
         _save_outputs(report, tracker, settings)
+        if checkpoint is not None and run_id is None and log_checkpoint:
+            tracker.log_artifact(checkpoint, "checkpoint")
     return report
 
 

@@ -114,7 +114,11 @@ def rotation_variant(
     """The variant for a requested angle and, when it had to be rounded, a note saying so."""
     wanted = math.radians(float(degrees))
     step = common_step(representations)
-    angle = wanted if step is None else round(wanted / step) * step
+    if step is None:
+        angle = wanted
+    else:  # nearest multiple; exact halves go away from zero (60 deg at 1.6 deg -> 60.8)
+        steps = wanted / step
+        angle = math.copysign(math.floor(abs(steps) + 0.5 + 1e-9), steps) * step
     note = None
     if step is not None and abs(angle - wanted) > 1e-9:
         note = (
