@@ -9,7 +9,16 @@ import typer
 from ..plugins import DISABLE_ENV
 
 # Command modules attach their commands to the apps on import.
-from . import plugins_cmd, recipe_cmd  # noqa: F401
+from . import (  # noqa: F401
+    compare_cmd,
+    convert_cmd,
+    data_cmd,
+    eval_cmd,
+    model_cmd,
+    plugins_cmd,
+    recipe_cmd,
+    train_cmd,
+)
 from .apps import app
 
 

@@ -1,0 +1,267 @@
+"""End-to-end training on a toy loop dataset: losses, determinism, resume, NaN, MLflow, CLI."""
+
+from __future__ import annotations
+
+import copy
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+import mpr
+from mpr.checkpoint import load_checkpoint
+from mpr.errors import TrainingError
+from mpr.training import TrainingInterrupted, train
+
+sys.path.insert(0, str(Path(__file__).parent))
+import training_toys as toys  # noqa: E402
+
+STEPS_PER_EPOCH = 6  # 12 training queries, batch 2
+CALLS_PER_STEP = 2  # two losses
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_thread():
+    """One intra-op thread: fast and stable on a shared 2-core machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(autouse=True)
+def _toys() -> None:
+    toys.register(mpr.get_registries())
+    toys.Triplet.interrupt_after = 0
+    toys.Triplet.signal_after = 0
+    toys.Triplet.delay = 0.0
+    toys.Triplet.calls = 0
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """One sqlite MLflow store for the module (creating its schema takes seconds)."""
+    return f"sqlite:///{tmp_path_factory.mktemp('mlflow') / 'mlflow.db'}"
+
+
+@pytest.fixture(scope="module")
+def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """An uninterrupted two-epoch run (tracking off)."""
+    toys.register(mpr.get_registries())
+    tmp = tmp_path_factory.mktemp("baseline")
+    result = train(toys.recipe(tmp), quiet=True)
+    return {"result": result, "checkpoint": load_checkpoint(result.checkpoint)}
+
+
+def same_weights(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def tracked(recipe: dict, uri: str) -> dict:
+    recipe = copy.deepcopy(recipe)
+    recipe["tracking"] = {"enabled": True, "uri": uri}
+    return recipe
+
+
+def mlflow_run(uri: str, run_id: str):
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=uri)
+    return client, client.get_run(run_id)
+
+
+def test_two_epochs_write_checkpoints_and_history(baseline: dict) -> None:
+    result = baseline["result"]
+    ckpt_dir = result.run_dir / "checkpoints"
+    names = sorted(p.name for p in ckpt_dir.glob("*.pt"))
+    assert names == ["epoch_001.pt", "epoch_002.pt", "last.pt"]
+    assert result.run_dir.parent.name == "toy-training"
+    doc = baseline["checkpoint"]
+    assert doc["format"] == "mpr-checkpoint" and doc["epoch"] == 2
+    assert doc["run_id"] == result.run_id
+    assert doc["recipe"]["train"]["negatives"] == 3
+    assert [int(h["epoch"]) for h in result.history] == [1, 2]
+    for h in result.history:
+        terms = h["train.loss.train_toy_triplet"] + h["train.loss.train_toy_decaying"]
+        assert h["train.loss"] == pytest.approx(terms)
+        assert 0.0 <= h["val.ar1"] <= 100.0 and h["samples_per_s"] > 0
+    # StepLR(1, 0.8) from 3e-3, logged per epoch
+    assert [h["lr"] for h in result.history] == pytest.approx([3e-3, 2.4e-3])
+
+
+def test_loss_decreases(tmp_path: Path) -> None:
+    recipe = toys.recipe(tmp_path, epochs=4, mining=False, lr=1e-3)
+    for branch in recipe["branches"].values():
+        branch["aggregator"]["dropout"] = 0.0
+    recipe["losses"] = [{"name": "train_toy_triplet", "margin": 0.5}]
+    result = train(recipe, quiet=True)
+    losses = [h["train.loss"] for h in result.history]
+    assert losses[-1] < 0.95 * losses[0], losses
+
+
+def test_same_seed_same_weights_other_seed_differs(baseline: dict, tmp_path: Path) -> None:
+    again = train(toys.recipe(tmp_path / "a"), quiet=True)
+    assert same_weights(load_checkpoint(again.checkpoint)["model"], baseline["checkpoint"]["model"])
+    other = toys.recipe(tmp_path / "b")
+    other["seed"] = 1
+    differs = train(other, quiet=True)
+    assert not same_weights(
+        load_checkpoint(differs.checkpoint)["model"], baseline["checkpoint"]["model"]
+    )
+
+
+def test_interrupt_in_epoch_two_then_resume_matches(baseline: dict, tmp_path: Path) -> None:
+    # abandon the third step of epoch 2 (inside the first loss)
+    toys.Triplet.interrupt_after = STEPS_PER_EPOCH * CALLS_PER_STEP + 2 * CALLS_PER_STEP + 1
+    with pytest.raises(TrainingInterrupted) as info:
+        train(toys.recipe(tmp_path), quiet=True)
+    assert info.value.exit_code == 130
+    run_dirs = list((tmp_path / "runs" / "toy-training").iterdir())
+    assert len(run_dirs) == 1
+    last = load_checkpoint(run_dirs[0] / "checkpoints" / "last.pt")
+    assert last["epoch"] == 1 and last["position"]["epoch"] == 2 and last["position"]["step"] == 2
+    assert not (run_dirs[0] / "checkpoints" / "epoch_002.pt").exists()
+
+    toys.Triplet.interrupt_after = 0
+    resumed = train(resume=run_dirs[0], quiet=True)
+    assert resumed.run_id == run_dirs[0].name
+    final = load_checkpoint(resumed.checkpoint)
+    assert final["epoch"] == 2 and "position" not in final
+    assert same_weights(final["model"], baseline["checkpoint"]["model"])
+    adam = baseline["checkpoint"]["optimizer"]["state"][0]
+    assert same_weights(final["optimizer"]["state"][0], adam)
+    assert [h["train.loss"] for h in resumed.history] == pytest.approx(
+        [h["train.loss"] for h in baseline["result"].history]
+    )
+
+
+def test_sigterm_saves_marks_killed_and_resumes_same_run(
+    baseline: dict, tmp_path: Path, store: str
+) -> None:
+    # SIGTERM during the fourth step of epoch 2: that step finishes, then training stops
+    toys.Triplet.signal_after = STEPS_PER_EPOCH * CALLS_PER_STEP + 3 * CALLS_PER_STEP + 1
+    recipe = tracked(toys.recipe(tmp_path), store)
+    handler = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(TrainingInterrupted) as info:
+        train(recipe, quiet=True)
+    assert info.value.exit_code == 143
+    assert signal.getsignal(signal.SIGTERM) == handler  # handlers restored
+    (run_dir,) = (tmp_path / "runs" / "toy-training").iterdir()
+    stopped = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    assert stopped["position"]["step"] == 4
+    _, run = mlflow_run(store, run_dir.name)
+    assert run.info.status == "KILLED"
+
+    toys.Triplet.signal_after = 0
+    resumed = train(resume=run_dir.name, recipe_data=recipe, quiet=True)
+    assert resumed.run_id == run_dir.name
+    final = load_checkpoint(resumed.checkpoint)["model"]
+    assert same_weights(final, baseline["checkpoint"]["model"])
+    client, run = mlflow_run(store, run_dir.name)
+    assert run.info.status == "FINISHED"
+    assert sorted(m.step for m in client.get_metric_history(run_dir.name, "train.loss")) == [1, 2]
+
+
+def test_resume_from_epoch_checkpoint_extends_training(baseline: dict, tmp_path: Path) -> None:
+    recipe = toys.recipe(tmp_path, epochs=1)
+    first = train(recipe, quiet=True)
+    assert load_checkpoint(first.checkpoint)["epoch"] == 1
+    with pytest.raises(TrainingError, match="only train.epochs may change"):
+        train(toys.recipe(tmp_path, epochs=2, lr=1.0), resume=first.checkpoint, quiet=True)
+    longer = train(toys.recipe(tmp_path, epochs=2), resume=first.checkpoint, quiet=True)
+    final = load_checkpoint(longer.checkpoint)["model"]
+    assert same_weights(final, baseline["checkpoint"]["model"])
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path: Path, store: str) -> None:
+    recipe = tracked(toys.recipe(tmp_path, epochs=3), store)
+    recipe["losses"][1]["nan_from_epoch"] = 2
+    with pytest.raises(TrainingError) as info:
+        train(recipe, quiet=True)
+    message = str(info.value)
+    assert "train_toy_decaying" in message and "epoch 2, step 1" in message and "nan" in message
+    (run_dir,) = (tmp_path / "runs" / "toy-training").iterdir()
+    assert load_checkpoint(run_dir / "checkpoints" / "last.pt")["epoch"] == 1
+    assert not (run_dir / "checkpoints" / "epoch_002.pt").exists()
+    _, run = mlflow_run(store, run_dir.name)
+    assert run.info.status == "FAILED"
+
+
+def test_mlflow_run_has_params_metrics_and_checkpoint(tmp_path: Path, store: str) -> None:
+    result = train(tracked(toys.recipe(tmp_path), store), quiet=True)
+    client, run = mlflow_run(store, result.run_id)
+    assert run.info.status == "FINISHED"
+    assert run.data.params["train.negatives"] == "3"
+    assert run.data.params["losses.1.name"] == "train_toy_decaying"
+    for key in ("train.loss", "train.loss.train_toy_triplet", "lr", "val.ar1", "epoch_time_s",
+                "samples_per_s"):
+        history = client.get_metric_history(result.run_id, key)
+        assert sorted(m.step for m in history) == [1, 2], key
+    artifacts = [a.path for a in client.list_artifacts(result.run_id, "checkpoints")]
+    assert artifacts == ["checkpoints/last.pt"]
+    assert run.data.tags["mpr.run_dir"] == str(result.run_dir.resolve())
+
+
+SCRIPT = textwrap.dedent(
+    """
+    import sys
+    sys.path.insert(0, {tests!r})
+    import mpr, training_toys as toys
+    from mpr.cli import app
+    toys.register(mpr.get_registries())
+    toys.Triplet.delay = float({delay!r})
+    app(sys.argv[1:], prog_name="mpr")
+    """
+)
+
+
+@pytest.mark.slow
+def test_cli_sigterm_exits_143_and_resume_matches(
+    baseline: dict, tmp_path: Path, store: str
+) -> None:
+    recipe = tracked(toys.recipe(tmp_path), store)
+    recipe_file = tmp_path / "toy.yaml"
+    recipe_file.write_text(yaml.safe_dump(recipe))
+    script = tmp_path / "run_mpr.py"
+    script.write_text(SCRIPT.format(tests=str(Path(__file__).parent), delay=0.04))
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, str(script), "train", str(recipe_file), "--quiet"],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    runs = tmp_path / "runs" / "toy-training"
+    deadline = time.monotonic() + 60
+    while not list(runs.glob("*/checkpoints/epoch_001.pt")) and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()[0]
+        time.sleep(0.05)
+    time.sleep(0.3)  # into epoch 2
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 143, out
+    assert "interrupted by SIGTERM" in out
+    (run_dir,) = runs.iterdir()
+    stopped = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    assert stopped["epoch"] == 1 and "position" in stopped
+    _, run = mlflow_run(store, run_dir.name)
+    assert run.info.status == "KILLED"
+
+    done = subprocess.run(
+        [sys.executable, str(script), "train", "--resume", run_dir.name,
+         "--quiet"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    final = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    assert final["epoch"] == 2
+    assert same_weights(final["model"], baseline["checkpoint"]["model"])
+    _, run = mlflow_run(store, run_dir.name)
+    assert run.info.status == "FINISHED"
+    assert sorted(m.step for m in mlflow_run(store, run_dir.name)[0].get_metric_history(
+        run_dir.name, "train.loss")) == [1, 2]
