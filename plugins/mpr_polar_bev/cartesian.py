@@ -66,6 +66,6 @@ class CartesianBEV(DensityBEV):
     def render(self, data: SensorData) -> np.ndarray:
         self._check_type(data)
         assert isinstance(data, PointCloud)
-        xyz = self._prepared_xy(data, self.max_range, square=True)
+        xyz = self._prepared_points(data, self.max_range, square=True)
         cells = cartesian_cells(xyz, self.rows, self.cols, self.max_range)
         return self._density(cells, self.rows)[None]

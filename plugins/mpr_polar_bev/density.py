@@ -44,6 +44,8 @@ class DensityBEV(Representation, abc.ABC):
     accepts: tuple[type, ...] = (PointCloud,)
     #: Bumped when the rendering algorithm changes, so prepared caches are rebuilt.
     version: int = 1
+    #: The registry name, used in messages and cache keys.
+    registered_name: str = "density_bev"
 
     def __init__(
         self,
@@ -83,9 +85,6 @@ class DensityBEV(Representation, abc.ABC):
         self.normalization = normalization
         self.crop_3d = bool(crop_3d)
 
-    #: The registry name, used in messages and cache keys.
-    registered_name: str = "density_bev"
-
     @property
     def output_shape(self) -> tuple[int, int, int]:
         return (1, self.rows, self.cols)
@@ -99,7 +98,7 @@ class DensityBEV(Representation, abc.ABC):
             raise RecipeError(f"{self.registered_name} cannot render {type(data).__name__}; it "
                               f"renders {valid}")
 
-    def _prepared_xy(self, cloud: PointCloud, extent: float, square: bool) -> np.ndarray:
+    def _prepared_points(self, cloud: PointCloud, extent: float, square: bool) -> np.ndarray:
         """Filtered (and voxel-thinned) points of ``cloud`` as an N x 3 float32 array."""
         xyz = select_points(cloud.points, extent, self.z_min, self.z_max, square, self.crop_3d)
         return voxel_downsample(xyz, self.voxel_size)

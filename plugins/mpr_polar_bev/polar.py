@@ -92,7 +92,7 @@ class PolarBEV(DensityBEV):
         rows, extent = self.rows, self.max_range
         if self.reference_radar_crop:
             rows, extent = 2 * rows, 2.0 * extent
-        xyz = self._prepared_xy(data, extent, square=False)
+        xyz = self._prepared_points(data, extent, square=False)
         image = self._density(polar_cells(xyz, rows, self.cols, extent), rows)
         return image[None, : self.rows]
 
