@@ -17,6 +17,7 @@ from . import (  # noqa: F401
     model_cmd,
     plugins_cmd,
     recipe_cmd,
+    synth_cmd,
     train_cmd,
 )
 from .apps import app

@@ -120,7 +120,7 @@ def simulate_chip_radar(
     cell = (k * model.azimuth_step_deg // model.cell_deg).astype(np.int64)
     key = prim * 4096 + cell
     order = np.lexsort((-rcs, key))
-    first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
+    first = order[np.r_[True, key[order][1:] != key[order][:-1]]] if len(order) else order
     s, prim, ang, rcs, u = s[first], prim[first], ang[first], rcs[first], u[first]
     rcs = rcs + rng.normal(0.0, 2.0, len(rcs))
     off_axis = np.abs((ang - yaw_s + np.pi) % (2 * np.pi) - np.pi)

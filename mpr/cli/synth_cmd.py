@@ -1,0 +1,80 @@
+"""``mpr data synth``: generate a synthetic dataset in a real format with a synthesizer plugin."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import typer
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from ..components import Synthesizer
+from ..errors import MprError
+from ..plugins import get_registries
+from .apps import data_app
+from .common import console, reports_errors
+
+
+@data_app.command("synth")
+@reports_errors
+def synth(
+    out: Path = typer.Argument(..., help="Folder the dataset is written to (created)."),
+    preset: str = typer.Option("quickstart", "--preset", help="Size preset, e.g. quickstart."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the world, drives and sensor noise."),
+    format: str = typer.Option("mulran", "--format", help="Output format, e.g. mulran."),
+    synthesizer: str = typer.Option("simworld", "--synthesizer", help="Synthesizer plugin."),
+    workers: int = typer.Option(2, "--workers", help="Rendering processes (if supported)."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+) -> None:
+    """Synthesize a dataset (default: the simworld town in MulRan format)."""
+    registry = get_registries().synthesizers
+    cls = registry.get(synthesizer)
+    settings = registry.entry(synthesizer).settings()
+    config = {"name": synthesizer, **({"workers": workers} if "workers" in settings else {})}
+    synth_obj: Synthesizer = registry.build(config)
+    if synth_obj.presets and preset not in synth_obj.presets:
+        raise MprError(
+            f"synthesizer '{synthesizer}' has no preset '{preset}'; valid: "
+            f"{', '.join(synth_obj.presets)}"
+        )
+    if synth_obj.formats and format not in synth_obj.formats:
+        raise MprError(
+            f"synthesizer '{synthesizer}' cannot write format '{format}'; valid: "
+            f"{', '.join(synth_obj.formats)}"
+        )
+    columns = (
+        TextColumn("[bold cyan]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("keyframes"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    start = time.monotonic()
+    with Progress(*columns, console=console, disable=quiet) as bar:
+        task = bar.add_task(f"{cls.__name__} {preset} -> {format}", total=None)
+        root = synth_obj.generate(
+            out, preset, seed, format,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )  # fmt: skip
+    size = sum(p.stat().st_size for p in Path(root).rglob("*") if p.is_file())
+    console.print(
+        f"wrote {root} ({size / 1e6:.1f} MB) in {time.monotonic() - start:.1f} s", highlight=False
+    )
+    meta = Path(root) / "simworld.json"
+    if meta.is_file():
+        doc = json.loads(meta.read_text())
+        for s in doc.get("sessions", []):
+            console.print(
+                f"  {s['name']}: {s['role']}, day {s['day']}, {s['keyframes']} keyframes, "
+                f"{s['length_m']} m",
+                highlight=False,
+            )
