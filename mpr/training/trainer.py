@@ -355,7 +355,7 @@ class Trainer:
                             if stop.requested:
                                 raise TrainingInterrupted(stop.signum or 2)
                     except KeyboardInterrupt as exc:
-                        self._stopped(exc, tracker, run_id, last, position(done))
+                        self._stopped(exc, run_id, last, position(done))
                         raise AssertionError("unreachable") from exc
                 seconds = time.perf_counter() - started
                 self.scheduler.step()
@@ -371,7 +371,7 @@ class Trainer:
                 self.reporter.log(summary_line(record, settings.epochs))
                 epochs_bar.update(epoch)
                 if stop.requested:
-                    self._stopped(TrainingInterrupted(stop.signum or 2), tracker, run_id, last)
+                    self._stopped(TrainingInterrupted(stop.signum or 2), run_id, last)
         return last
 
     def _resume_or_plan(self, epoch: int) -> tuple[EpochPlan, int, dict[str, float], float]:
@@ -392,13 +392,12 @@ class Trainer:
     def _stopped(
         self,
         exc: BaseException,
-        tracker: Any,
         run_id: str,
         last: Path,
         position: dict[str, Any] | None = None,
     ) -> None:
-        """Save where training stands (unless the interrupt hit an optimizer update), mark
-        the run KILLED and raise :class:`TrainingInterrupted`."""
+        """Save where training stands (unless the interrupt hit an optimizer update) and raise
+        :class:`TrainingInterrupted`."""
         signum = exc.signum if isinstance(exc, TrainingInterrupted) else _signal_of(exc)
         saved: str | None = None
         if not self._updating:
@@ -408,7 +407,8 @@ class Trainer:
         else:
             self.reporter.log(f"interrupted during an update: kept {last} as it was")
             saved = str(last) if last.is_file() else None
-        tracker.end("KILLED")
+        # the tracker's context marks the run KILLED as this interrupt leaves it (after the
+        # signal handlers are restored in order)
         raise TrainingInterrupted(signum, saved) from None
 
     def _record(
