@@ -38,7 +38,9 @@ def test_cross_attention_follows_the_paper_formula():
 
 def test_positional_embeddings_are_added_before_attention():
     torch.manual_seed(0)
-    fuser = PolarCrossAttention(dim=16, heads=4, in_channels=[64, 16], in_shapes=SHAPES).eval()
+    fuser = PolarCrossAttention(
+        dim=16, heads=4, positional_embedding=True, in_channels=[64, 16], in_shapes=SHAPES
+    ).eval()
     assert fuser.position_lidar is not None and fuser.position_radar is not None
     assert fuser.position_lidar.col_embed.weight.shape == (5, 32)
     lidar, radar = _inputs()
@@ -61,6 +63,8 @@ def test_radar_is_projected_when_dim_differs_and_ffn_is_optional():
 def test_fusers_reject_mismatched_grids_and_bad_settings():
     with pytest.raises(RecipeError, match=r"same grid.*\(3, 5\).*\(4, 5\)"):
         PolarCrossAttention(in_channels=[64, 16], in_shapes=[(64, 3, 5), (16, 4, 5)])
+    with pytest.raises(RecipeError, match="needs in_shapes"):
+        PolarCrossAttention(positional_embedding=True, in_channels=[64, 16])
     with pytest.raises(RecipeError, match="exactly two inputs"):
         ConcatFuser(in_channels=[1, 2, 3])
     with pytest.raises(RecipeError, match="multiple of heads"):

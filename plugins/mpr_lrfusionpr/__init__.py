@@ -1,1 +1,1 @@
-"""mpr plugin: lrfusionpr."""
+"""mpr plugin: the LRFusionPR architecture and the importer of its released checkpoints."""

@@ -34,7 +34,7 @@ class PolarCrossAttention(nn.Module):
         heads: int = 8,
         ffn_dim: int = 0,
         dropout: float = 0.0,
-        positional_embedding: bool = True,
+        positional_embedding: bool = False,
         in_channels: Sequence[int] = (512, 128),
         in_shapes: Sequence[Sequence[int]] | None = None,
     ) -> None:
@@ -46,9 +46,10 @@ class PolarCrossAttention(nn.Module):
             ffn_dim: hidden width of a feed-forward block (residual + LayerNorm) after the
                 sum; 0 = none, as in the reference code (the paper names 1024).
             dropout: attention dropout.
-            positional_embedding: add learned row/column embeddings to both inputs first.
-                Turn off when the encoders add their own (the base recipe does, so that the
-                radar-only branch also sees the radar embedding, as in the reference).
+            positional_embedding: add learned row/column embeddings to both inputs first. Off
+                by default: LRFusionPR adds them in the encoders (``resnet``
+                ``positional_embedding: true``), so that the radar-only branch sees the radar
+                embedding too, as in the reference forward.
             in_channels: channels of [lidar, radar] (injected).
             in_shapes: (C, H, W) of [lidar, radar] (injected; sizes the embeddings).
         """
@@ -98,8 +99,9 @@ class PolarCrossAttention(nn.Module):
         if self.project_radar is not None:
             radar = self.project_radar(radar)
         radar_t = _tokens(radar)
-        from_lidar = self.radar_queries(radar_t, aligned, aligned, need_weights=False)[0]
-        from_radar = self.lidar_queries(aligned, radar_t, radar_t, need_weights=False)[0]
+        # need_weights=True takes the explicit (non-fused) attention path of the reference
+        from_lidar = self.radar_queries(radar_t, aligned, aligned)[0]
+        from_radar = self.lidar_queries(aligned, radar_t, radar_t)[0]
         enhanced = self.radar_norm(from_lidar) + self.lidar_norm(from_radar)
         if self.ffn is not None and self.ffn_norm is not None:
             enhanced = self.ffn_norm(enhanced + self.ffn(enhanced))

@@ -46,6 +46,7 @@ class ResNetEncoder(nn.Module):
         in_channels: int = 1,
         input_shape: Sequence[int] | None = None,
         stem_relu: bool = True,
+        repeat_input: int = 1,
         positional_embedding: bool = False,
         pretrained: str | None = None,
     ) -> None:
@@ -58,6 +59,10 @@ class ResNetEncoder(nn.Module):
             input_shape: (C, H, W) of the input image (injected; sizes the positional grid).
             stem_relu: apply ReLU after the stem's batch norm; False reproduces the
                 LRFusionPR reference radar encoder, which has none.
+            repeat_input: feed the input's channels this many times to the stem. The reference
+                repeats its 1-channel BEV 3 times to use the ImageNet stem unchanged; 1 (the
+                default) gives the same output with the stem's 3 kernels summed (see
+                ``pretrained``) at a third of the stem's cost.
             positional_embedding: add learned row/column embeddings to the output map (the
                 reference adds them right after both encoders, so the radar-only branch sees
                 them too).
@@ -70,12 +75,14 @@ class ResNetEncoder(nn.Module):
             raise RegistryError(f"resnet: depth must be one of {sorted(BLOCKS)}, got {depth}")
         if not 1 <= stages <= 4:
             raise RegistryError(f"resnet: stages must be 1..4, got {stages}")
-        if width < 1 or in_channels < 1:
+        if min(width, in_channels, repeat_input) < 1:
             raise RegistryError(
-                f"resnet: width and in_channels must be positive, got {width}, {in_channels}"
+                "resnet: width, in_channels and repeat_input must be positive, got "
+                f"{width}, {in_channels}, {repeat_input}"
             )
         self.depth, self.stages, self.stem_relu = depth, stages, stem_relu
-        self.conv1 = nn.Conv2d(in_channels, width, 7, 2, 3, bias=False)
+        self.repeat_input = repeat_input
+        self.conv1 = nn.Conv2d(in_channels * repeat_input, width, 7, 2, 3, bias=False)
         self.bn1 = nn.BatchNorm2d(width)
         self.relu = nn.ReLU(inplace=True)
         self.maxpool = nn.MaxPool2d(3, 2, 1)
@@ -112,6 +119,8 @@ class ResNetEncoder(nn.Module):
         return [getattr(self, f"layer{i + 1}") for i in range(self.stages)]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.repeat_input > 1:
+            x = x.repeat(1, self.repeat_input, 1, 1)
         x = self.bn1(self.conv1(x))
         if self.stem_relu:
             x = self.relu(x)

@@ -1,0 +1,79 @@
+"""``mpr model summary``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from ..errors import RecipeError
+from ..recipe import load_recipe
+from ..summary import summarize
+from ..validate import check_recipe
+from .apps import model_app
+from .common import SET_HELP, console, reports_errors
+
+
+def _millions(n: int) -> str:
+    return f"{n / 1e6:.2f} M"
+
+
+def _giga(n: int) -> str:
+    return f"{n / 1e9:.3f} G"
+
+
+@model_app.command("summary")
+@reports_errors
+def summary(
+    recipe: Path = typer.Argument(..., help="Path of a recipe YAML file."),
+    overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+) -> None:
+    """Parameters, output shape and multiply-accumulates (MACs) of every component."""
+    resolved = load_recipe(recipe, overrides)
+    problems = check_recipe(resolved)
+    if problems:
+        listed = "\n  ".join(str(p) for p in problems)
+        raise RecipeError(f"{recipe}: {len(problems)} problem(s):\n  {listed}")
+    result = summarize(resolved.data)
+    if as_json:
+        typer.echo(json.dumps({"recipe": str(recipe), **result.as_dict()}, indent=2))
+        return
+    inputs = ", ".join(f"{s} {'x'.join(map(str, v))}" for s, v in result.inputs.items())
+    table = Table(title=f"{resolved.name} (inputs: {inputs})")
+    for col, justify in (
+        ("component", "left"),
+        ("for", "left"),
+        ("name", "left"),
+        ("parameters", "right"),
+        ("output", "left"),
+        ("MACs", "right"),
+    ):
+        table.add_column(col, justify=justify)  # type: ignore[arg-type]
+    for c in result.components:
+        table.add_row(
+            c.kind,
+            c.key,
+            c.name,
+            f"{c.parameters:,}",
+            " x ".join(map(str, c.output_shape)),
+            _giga(c.macs),
+        )
+    table.add_section()
+    table.add_row(
+        "[bold]total[/]",
+        "",
+        "",
+        f"[bold]{result.parameters:,}[/]",
+        f"descriptor {result.descriptor_dim}",
+        f"[bold]{_giga(result.macs)}[/]",
+    )
+    console.print(table)
+    console.print(
+        f"{_millions(result.parameters)} parameters "
+        f"({_millions(result.trainable_parameters)} trainable), "
+        f"{_giga(result.macs)} MACs, descriptor {result.descriptor_dim} "
+        f"({' + '.join(f'{b} {d}' for b, d in result.branch_dims.items())})"
+    )

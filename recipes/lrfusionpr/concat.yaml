@@ -1,0 +1,7 @@
+# Ablation "RA without PC" of the paper: fuse by concatenation + 1x1 convolution (+ BN, ReLU)
+# instead of polar cross-attention.
+extends: base.yaml
+name: lrfusionpr-concat
+branches:
+  fusion:
+    fuser: {name: concat, kernel_size: 1}
