@@ -139,3 +139,14 @@ def test_pretrained_errors_name_the_file_and_key(tmp_path):
         ResNetEncoder(pretrained=str(path))
     with pytest.raises(MprError, match="not found"):
         ResNetEncoder(pretrained=str(tmp_path / "nope.pth"))
+
+
+def test_repeat_input_feeds_identical_channels_to_an_rgb_stem(tmp_path):
+    path = tmp_path / "resnet18.pth"
+    torch.save(torchvision_resnet18_state(2), path)
+    repeated = ResNetEncoder(stages=2, repeat_input=3, pretrained=str(path)).eval()
+    summed = ResNetEncoder(stages=2, pretrained=str(path)).eval()
+    assert repeated.conv1.weight.shape[1] == 3 and summed.conv1.weight.shape[1] == 1
+    x = torch.rand(1, 1, 50, 225)
+    with torch.no_grad():
+        assert torch.allclose(repeated(x), summed(x), rtol=1e-5, atol=1e-5)
