@@ -164,8 +164,9 @@ def mine_negatives(
         short = (~blocked).sum(1) < k
         if short.any():
             short_rows.append(rows[short])
+        if len(cols) >= k:
             dist[short] = 0.0  # filled below; keeps _k_smallest well defined
-        out[rows] = cols[_k_smallest(dist, k)]
+            out[rows] = cols[_k_smallest(dist, k)]
     if short_rows:
         rows = np.concatenate(short_rows)
         sub = _subset(gt, rows)
