@@ -125,8 +125,9 @@ def simulate_lidar(
         -1,
     )
     cos_inc = np.abs((dirs * normal).sum(-1))
-    refl = np.where(prim >= 0, mat.LIDAR_REFLECTIVITY[scene.material[np.maximum(prim, 0)]],
-                    GROUND_REFLECTIVITY)
+    refl = np.full(shape, GROUND_REFLECTIVITY)
+    hit = prim >= 0
+    refl[hit] = mat.LIDAR_REFLECTIVITY[scene.material[prim[hit]]]
     inten = model.intensity_scale * refl * (0.25 + 0.75 * cos_inc)
     inten = inten * rng.uniform(0.9, 1.1, shape)
     inten = np.where(valid, np.clip(inten, 0.0, model.intensity_scale), 0.0)
