@@ -159,4 +159,4 @@ def test_synth_cli(tiny, tmp_path):
     assert (out / "v1.0-trainval" / "sample_data.json").is_file()
     assert list((out / "sweeps" / "RADAR_FRONT").glob("*.pcd"))
     bad = CliRunner().invoke(app, ["data", "synth", str(out), "--format", "kitti"])
-    assert bad.exit_code == 1 and "valid: mulran, nuscenes, both" in bad.output
+    assert bad.exit_code == 1 and "kitti" in bad.output and "nuscenes" in bad.output

@@ -48,8 +48,11 @@ class SimWorldSynthesizer(Synthesizer):
     (``OUT/mulran`` and ``OUT/nuscenes``).
     """
 
-    presets = tuple(PRESETS)
     formats = FORMATS
+
+    @property
+    def presets(self) -> tuple[str, ...]:  # type: ignore[override]
+        return tuple(PRESETS)
 
     def __init__(self, workers: int = 2) -> None:
         """``workers``: processes rendering keyframes (1 = in this process)."""
