@@ -72,9 +72,7 @@ def test_differing_counts_missing_keys() -> None:
 
 
 def test_cli_table_and_csv(store: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    from mpr.cli import common
-
-    monkeypatch.setattr(common.console, "width", 250)
+    monkeypatch.setenv("COLUMNS", "250")
     runner = CliRunner()
     out = runner.invoke(app, ["compare", "-e", "ablation", "--tracking-uri", store, "--csv"])
     assert out.exit_code == 0, out.output
