@@ -219,3 +219,12 @@ def test_devices_and_precision() -> None:
     with autocast(torch.device("cpu"), "bf16"):
         y = torch.nn.Linear(4, 4)(torch.randn(2, 4))
     assert y.dtype == torch.bfloat16
+
+
+def test_untranslatable_sensor_fails_before_training(tmp_path: Path) -> None:
+    from mpr.training import train
+
+    recipe = toys.recipe(tmp_path, augment={"rotation": True, "translation": 4.5})
+    with pytest.raises(TrainingError, match="sensor 'radar' cannot be translated"):
+        train(recipe, quiet=True)
+    assert not (tmp_path / "runs").exists()

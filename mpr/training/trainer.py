@@ -180,10 +180,19 @@ class Trainer:
         self.augmenter = QueryAugmenter(
             sources, self.pipeline.representations, self.settings.augment, self.pipeline.load_frame
         )
+        if self.augmenter.translation > 0:
+            self._check_translation()
         self.epoch = 0  # completed epochs
         self.history: list[dict[str, float]] = []
         self.position: dict[str, Any] | None = None  # mid-epoch state to go on from
         self._updating = False
+
+    def _check_translation(self) -> None:
+        """Fail before any work when a sensor's data cannot be translated."""
+        qid = self.gt.query_ids[0]
+        fetched = self.pipeline.images([qid])
+        images = {s: torch.from_numpy(np.asarray(v[0])) for s, v in fetched.items()}
+        self.augmenter.apply(qid, images, 0.0, self.augmenter.translation, 0.0)
 
     def _build_pipeline(self, registries: Registries) -> Pipeline:
         data = self.recipe.get("data") or {}
