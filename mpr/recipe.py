@@ -21,7 +21,28 @@ OVERRIDE_ORIGIN = "--set"
 
 
 class RecipeLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that also reads ``5e-5`` as a float (YAML 1.2), as users expect."""
+    """``yaml.SafeLoader`` with YAML 1.2 scalars, as users expect.
+
+    ``5e-5`` is a float; only true/false are booleans (``on``, ``off``, ``yes``, ``no`` stay
+    strings, so a setting called ``on`` works); ``!delete`` removes an inherited key.
+    """
+
+
+class _Delete:
+    """Marks a key an extending recipe or an override removes."""
+
+    def __repr__(self) -> str:
+        return "!delete"
+
+    def __copy__(self) -> _Delete:
+        return self
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> _Delete:
+        return self
+
+
+DELETE = _Delete()
+RecipeLoader.add_constructor("!delete", lambda loader, node: DELETE)
 
 
 RecipeLoader.add_implicit_resolver(
@@ -35,6 +56,16 @@ RecipeLoader.add_implicit_resolver(
         re.X,
     ),
     list("-+0123456789."),
+)
+
+
+_BOOL = "tag:yaml.org,2002:bool"
+RecipeLoader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers if tag != _BOOL]
+    for first, resolvers in RecipeLoader.yaml_implicit_resolvers.items()
+}
+RecipeLoader.add_implicit_resolver(
+    _BOOL, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
 )
 
 
@@ -74,15 +105,38 @@ def dump_yaml(data: Mapping[str, Any]) -> str:
     return yaml.safe_dump(dict(data), sort_keys=False, default_flow_style=None, width=100)
 
 
+def _swaps_component(old: Mapping[str, Any], new: Mapping[str, Any]) -> bool:
+    """Does ``new`` choose another component than ``old`` (both ``{name: ...}`` configs)?"""
+    return "name" in old and "name" in new and old["name"] != new["name"]
+
+
 def deep_merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
-    """Mappings merge recursively; anything else (lists included) is replaced."""
+    """Mappings merge recursively; anything else (lists included) is replaced.
+
+    A component config whose ``name`` changes is replaced whole (the old component's settings
+    would not fit the new one); a ``!delete`` value removes the key.
+    """
     out = copy.deepcopy(dict(base))
     for key, value in override.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+        if value is DELETE:
+            out.pop(key, None)
+        elif (
+            isinstance(value, Mapping)
+            and isinstance(out.get(key), Mapping)
+            and not _swaps_component(out[key], value)
+        ):
             out[key] = deep_merge(out[key], value)
         else:
-            out[key] = copy.deepcopy(value)
+            out[key] = _without_deletes(copy.deepcopy(value))
     return out
+
+
+def _without_deletes(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _without_deletes(v) for k, v in value.items() if v is not DELETE}
+    if isinstance(value, list):
+        return [_without_deletes(v) for v in value if v is not DELETE]
+    return value
 
 
 def _leaf_paths(data: Any, prefix: str = "") -> Iterable[str]:
@@ -138,6 +192,7 @@ def _resolve_file(
         origins.update(parent_origins)
         chain.extend(parent_chain)
     merged = deep_merge(merged, raw)
+    raw = _without_deletes(raw)
     for leaf in _leaf_paths(raw):
         origins[leaf] = str(path)
     chain.append(path)
@@ -174,9 +229,19 @@ def apply_override(data: dict[str, Any], parts: list[str], value: Any) -> None:
         node = node[part]
     last = parts[-1]
     if isinstance(node, list):
-        node[_list_index(node, last, ".".join(parts))] = value
+        idx = _list_index(node, last, ".".join(parts))
+        if value is DELETE:
+            del node[idx]
+        else:
+            node[idx] = _without_deletes(value)
     elif isinstance(node, dict):
-        node[last] = value
+        if value is DELETE:
+            node.pop(last, None)
+        elif last == "name" and "name" in node and node["name"] != value:
+            node.clear()  # another component: the old one's settings do not apply
+            node["name"] = value
+        else:
+            node[last] = _without_deletes(value)
     else:
         raise RecipeError(f"--set {'.'.join(parts)}: parent is not a mapping")
 

@@ -76,9 +76,9 @@ def component_settings(obj: Callable[..., Any]) -> dict[str, Setting]:
     return out
 
 
-def closest(name: str, candidates: list[str] | tuple[str, ...]) -> str | None:
+def closest(name: object, candidates: list[str] | tuple[str, ...]) -> str | None:
     """The closest candidate to a misspelt name, if any is close."""
-    found = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
+    found = difflib.get_close_matches(str(name), [str(c) for c in candidates], n=1, cutoff=0.5)
     return found[0] if found else None
 
 

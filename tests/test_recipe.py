@@ -89,3 +89,33 @@ def test_exponent_floats_without_dot(tmp_path: Path) -> None:
     leaf = write(tmp_path / "r.yaml", "train:\n  lr: 5e-5\n  beta: 2.0E-4\n  n: 10\n  v: 1.0.2\n")
     train = load_recipe(leaf).data["train"]
     assert train == {"lr": 5e-5, "beta": 2e-4, "n": 10, "v": "1.0.2"}
+
+
+def test_only_true_false_are_booleans(tmp_path: Path) -> None:
+    leaf = write(tmp_path / "r.yaml", "losses:\n  - {name: x, on: fusion, flag: yes, ok: true}\n")
+    assert load_recipe(leaf).data["losses"][0] == {"name": "x", "on": "fusion", "flag": "yes",
+                                                   "ok": True}
+
+
+def test_swapping_a_component_drops_its_settings(tmp_path: Path) -> None:
+    write(tmp_path / "base.yaml", {"agg": {"name": "netvlad", "clusters": 64, "dim": 256}})
+    leaf = write(tmp_path / "gem.yaml", {"extends": "base.yaml", "agg": {"name": "gem", "p": 3}})
+    assert load_recipe(leaf).data["agg"] == {"name": "gem", "p": 3}
+    same = write(tmp_path / "same.yaml", {"extends": "base.yaml", "agg": {"name": "netvlad",
+                                                                          "dim": 128}})
+    assert load_recipe(same).data["agg"] == {"name": "netvlad", "clusters": 64, "dim": 128}
+    base = tmp_path / "base.yaml"
+    assert load_recipe(base, ["agg.name=gem"]).data["agg"] == {"name": "gem"}
+    assert load_recipe(base, ["agg.name=netvlad"]).data["agg"]["clusters"] == 64
+
+
+def test_delete_tag_removes_inherited_keys(tmp_path: Path) -> None:
+    write(tmp_path / "base.yaml", {"sensors": {"lidar": {"x": 1}, "radar": {"x": 2}},
+                                   "descriptor": ["a", "b"]})
+    text = ("extends: base.yaml\nsensors:\n  radar: !delete\n"
+            "  new:\n    keep: 1\n    gone: !delete\n")
+    leaf = write(tmp_path / "lidar.yaml", text)
+    r = load_recipe(leaf)
+    assert r.data["sensors"] == {"lidar": {"x": 1}, "new": {"keep": 1}}
+    r = load_recipe(tmp_path / "base.yaml", ["sensors.lidar=!delete", "descriptor.1=!delete"])
+    assert r.data == {"sensors": {"radar": {"x": 2}}, "descriptor": ["a"]}
