@@ -107,10 +107,55 @@ def rotate_sensor_data(data: SensorData, angle: float) -> SensorData:
 
 
 def translate_sensor_data(data: SensorData, dx: float, dy: float) -> SensorData:
-    """The data as seen by the sensor after it moved by (dx, dy) metres in its own frame."""
+    """The data as seen by the sensor after it moved by (dx, dy) metres in its own frame.
+
+    Point clouds move exactly. A polar scan is resampled: each output cell (azimuth, range)
+    takes the bilinearly interpolated power of the source scan at the cell's position seen
+    from the old sensor origin; cells that fall outside the scanned range get zero power.
+    """
     if isinstance(data, PointCloud):
         pts = data.points.copy()
         pts[:, 0] -= dx
         pts[:, 1] -= dy
         return PointCloud(pts, data.fields)
-    raise TypeError(f"cannot translate {type(data).__name__}: only point clouds move exactly")
+    if isinstance(data, PolarScan):
+        return _translate_polar_scan(data, dx, dy)
+    raise TypeError(f"cannot translate {type(data).__name__}")
+
+
+def _translate_polar_scan(scan: PolarScan, dx: float, dy: float) -> PolarScan:
+    power = scan.power.astype(np.float32)
+    n_az, n_bins = power.shape
+    ranges = (np.arange(n_bins, dtype=np.float32) * scan.range_resolution
+              + np.float32(scan.range_offset))
+    az = scan.azimuths.astype(np.float32)
+    # Output cells in the new sensor frame, expressed in the old one.
+    x = np.cos(az)[:, None] * ranges[None, :] + np.float32(dx)
+    y = np.sin(az)[:, None] * ranges[None, :] + np.float32(dy)
+    src_range = np.hypot(x, y)
+    a = np.mod(np.arctan2(y, x), np.float32(2 * math.pi))
+    # Source rows sorted by azimuth (circularly) to interpolate between neighbours.
+    order = np.argsort(np.mod(scan.azimuths, 2 * math.pi))
+    az_sorted = np.mod(scan.azimuths[order], 2 * math.pi)
+    az_ext = np.concatenate([az_sorted, az_sorted[:1] + 2 * math.pi]).astype(np.float32)
+    rows_ext = np.concatenate([order, order[:1]])
+    a = np.where(a < az_ext[0], a + np.float32(2 * math.pi), a)
+    hi = np.searchsorted(az_ext, a.ravel(), side="right").reshape(a.shape).clip(1, n_az)
+    lo = hi - 1
+    span = np.maximum(az_ext[hi] - az_ext[lo], np.float32(1e-12))
+    wa = np.clip((a - az_ext[lo]) / span, 0.0, 1.0)
+    r0, r1 = rows_ext[lo], rows_ext[hi]
+    fb = (src_range - np.float32(scan.range_offset)) / np.float32(scan.range_resolution)
+    valid = (fb >= -1e-4) & (fb <= n_bins - 1 + 1e-4)
+    b0 = np.floor(fb).astype(np.int64).clip(0, max(n_bins - 2, 0))
+    wb = (fb - b0).clip(0.0, 1.0)
+    flat = power.ravel()
+    i00, i10 = r0 * n_bins + b0, r1 * n_bins + b0
+    out = ((flat[i00] * (1 - wb) + flat[i00 + 1] * wb) * (1 - wa)
+           + (flat[i10] * (1 - wb) + flat[i10 + 1] * wb) * wa)
+    out = np.where(valid, out, np.float32(0.0))
+    if np.issubdtype(scan.power.dtype, np.integer):
+        info = np.iinfo(scan.power.dtype)
+        out = np.clip(np.rint(out), info.min, info.max)
+    return PolarScan(out.astype(scan.power.dtype), scan.range_resolution, scan.azimuths.copy(),
+                     scan.range_offset)

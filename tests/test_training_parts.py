@@ -143,8 +143,10 @@ def test_sensor_without_rotation_step_is_rendered_rotated_and_translation_moves_
 
     radar_aug, _ = augmenter({"radar": toys.PolarScanRep()}, translation=4.0)
     radar_images = rendered(radar_aug.representations, frame)
-    with pytest.raises(TrainingError, match="sensor 'radar' cannot be translated"):
-        radar_aug.apply(frame.id, radar_images, 0.0, 1.0, 0.0)
+    out = radar_aug.apply(frame.id, radar_images, 0.0, 1.0, 0.0)
+    moved_scan = translate_sensor_data(frame.sensors["radar"], 1.0, 0.0)
+    expected_radar = radar_aug.representations["radar"].render(moved_scan)
+    assert np.array_equal(out["radar"].numpy(), expected_radar)
 
 
 def test_losses_weighted_scheduled_and_nan_named() -> None:
@@ -221,10 +223,16 @@ def test_devices_and_precision() -> None:
     assert y.dtype == torch.bfloat16
 
 
-def test_untranslatable_sensor_fails_before_training(tmp_path: Path) -> None:
-    from mpr.training import train
+def test_untranslatable_sensor_fails_before_training(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mpr.training import augment, train
 
+    def untranslatable(data: object, dx: float, dy: float) -> object:
+        raise TypeError(f"cannot translate {type(data).__name__}")
+
+    monkeypatch.setattr(augment, "translate_sensor_data", untranslatable)
     recipe = toys.recipe(tmp_path, augment={"rotation": True, "translation": 4.5})
-    with pytest.raises(TrainingError, match="sensor 'radar' cannot be translated"):
+    with pytest.raises(TrainingError, match="sensor '(lidar|radar)' cannot be translated"):
         train(recipe, quiet=True)
     assert not (tmp_path / "runs").exists()
