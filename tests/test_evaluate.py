@@ -350,9 +350,9 @@ def test_cli_eval_json_and_table(world: Path, tmp_path: Path, monkeypatch) -> No
     import yaml
     from typer.testing import CliRunner
 
-    from mpr.cli import app, common
+    from mpr.cli import app
 
-    monkeypatch.setattr(common.console, "width", 200)
+    monkeypatch.setenv("COLUMNS", "200")  # read live by the shared console; nothing pinned
     recipe = make_recipe(world, tmp_path)
     path = tmp_path / "toy.yaml"
     path.write_text(yaml.safe_dump(recipe))
