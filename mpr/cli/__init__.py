@@ -16,6 +16,7 @@ from . import (  # noqa: F401
     eval_cmd,
     model_cmd,
     plugins_cmd,
+    quickstart_cmd,
     recipe_cmd,
     synth_cmd,
     train_cmd,

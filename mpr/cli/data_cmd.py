@@ -105,10 +105,15 @@ def prepare(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Hide the progress bars."),
 ) -> None:
     """Render every representation of the recipe for every frame into the cache (resumable)."""
-    from ..data.pipeline import open_recipe_datasets
     from ..recipe import load_recipe
 
-    data = load_recipe(recipe, overrides).data
+    run_prepare(load_recipe(recipe, overrides).data, workers, quiet)
+
+
+def run_prepare(data: dict[str, Any], workers: int | None = None, quiet: bool = False) -> None:
+    """Prepare every dataset of a resolved recipe, with progress bars and a summary line."""
+    from ..data.pipeline import open_recipe_datasets
+
     labels: dict[int, list[str]] = {}
     pipelines = {}
     for label, _, pipe in open_recipe_datasets(data):  # checks every dataset first

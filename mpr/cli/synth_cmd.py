@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import typer
@@ -50,21 +52,9 @@ def synth(
             f"synthesizer '{synthesizer}' cannot write format '{format}'; valid: "
             f"{', '.join(synth_obj.formats)}"
         )
-    columns = (
-        TextColumn("[bold cyan]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("keyframes"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
     start = time.monotonic()
-    with Progress(*columns, console=console, disable=quiet) as bar:
-        task = bar.add_task(f"{cls.__name__} {preset} -> {format}", total=None)
-        root = synth_obj.generate(
-            out, preset, seed, format,
-            progress=lambda done, total: bar.update(task, completed=done, total=total),
-        )  # fmt: skip
+    with synth_progress(quiet, f"{cls.__name__} {preset} -> {format}") as progress:
+        root = synth_obj.generate(out, preset, seed, format, progress=progress)
     size = sum(p.stat().st_size for p in Path(root).rglob("*") if p.is_file())
     console.print(
         f"wrote {root} ({size / 1e6:.1f} MB) in {time.monotonic() - start:.1f} s", highlight=False
@@ -78,3 +68,21 @@ def synth(
                 f"{s['length_m']} m",
                 highlight=False,
             )
+
+
+@contextlib.contextmanager
+def synth_progress(
+    quiet: bool, description: str = "synthesizing"
+) -> Iterator[Callable[[int, int], None]]:
+    """A progress bar over keyframes, as a (done, total) callback."""
+    columns = (
+        TextColumn("[bold cyan]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("keyframes"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=console, disable=quiet) as bar:
+        task = bar.add_task(description, total=None)
+        yield lambda done, total: bar.update(task, completed=done, total=total)

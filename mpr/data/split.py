@@ -151,7 +151,9 @@ def beyond(query_xy: np.ndarray, db_xy: np.ndarray, radius: float) -> list[np.nd
     return [np.setdiff1d(every, c, assume_unique=True) for c in close]
 
 
-def random_fraction(items: Iterable[Any], fraction: float, seed: int) -> tuple[list[Any], list[Any]]:
+def random_fraction(
+    items: Iterable[Any], fraction: float, seed: int
+) -> tuple[list[Any], list[Any]]:
     """Split ``items`` into (chosen, rest) with ``fraction`` chosen at random (seeded)."""
     items = list(items)
     rng = np.random.default_rng(seed)

@@ -1,0 +1,76 @@
+"""``mpr quickstart``: the five-minute tour (synthesize, prepare, train, evaluate, log)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from .apps import app
+from .common import SET_HELP, console, reports_errors
+
+
+@app.command("quickstart")
+@reports_errors
+def quickstart(
+    recipe: Path = typer.Option(
+        Path("recipes/quickstart/fusion.yaml"), "--recipe", help="The quickstart recipe."
+    ),
+    variants: list[Path] = typer.Option(
+        [], "--variant", help="Also train and evaluate these recipes (e.g. the LiDAR-only one)."
+    ),
+    overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+    weather: list[str] = typer.Option(
+        ["fog:preset=mulran", "fog:visibility=50"], "--weather",
+        help="Weather rows on the queries, NAME:key=value (repeatable).",
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seed of the synthetic world (if synthesized)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+) -> None:
+    """Synthesize the quickstart town if absent, train the quickstart model on the CPU,
+    evaluate it untrained and trained on clear and foggy queries, and log it all to MLflow."""
+    from ..quickstart import run_quickstart
+    from .data_cmd import run_prepare
+    from .eval_cmd import progress_bars
+    from .synth_cmd import synth_progress
+
+    start = time.monotonic()
+    result = run_quickstart(
+        recipe,
+        variants=variants,
+        overrides=overrides,
+        weather=weather,
+        seed=seed,
+        quiet=quiet,
+        log=lambda msg: console.print(msg, highlight=False),
+        synth_progress=lambda: synth_progress(quiet, "synthesizing the quickstart town"),
+        eval_progress=lambda: progress_bars(quiet),
+        prepare=lambda data: run_prepare(data, None, quiet),
+    )
+    table = Table(title="quickstart: place recognition in the synthetic town")
+    table.add_column("model", style="bold")
+    table.add_column("queries")
+    metrics = (("ar1", "AR@1"), ("ar5", "AR@5"), ("ar10", "AR@10"), ("max_f1", "max F1"))
+    for _, title in metrics:
+        table.add_column(title, justify="right")
+    for row in result.rows:
+        for i, condition in enumerate(result.conditions):
+            values = row.conditions.get(condition, {})
+            cells = [
+                "-" if values.get(k) is None
+                else (f"{values[k]:.4f}" if k == "max_f1" else f"{values[k]:.2f}")
+                for k, _ in metrics
+            ]
+            table.add_row(row.label if i == 0 else "", condition, *cells,
+                          end_section=i == len(result.conditions) - 1)
+    console.print(table)
+    timing = ", ".join(f"{k} {v:.0f} s" for k, v in result.seconds.items())
+    console.print(f"[dim]{timing}; total {time.monotonic() - start:.0f} s[/]", highlight=False)
+    for name, path in result.checkpoints.items():
+        console.print(f"checkpoint ({name}): {path}", highlight=False)
+    console.print(
+        f"Open the MLflow UI:  mlflow ui --backend-store-uri {result.tracking_uri}",
+        highlight=False,
+    )

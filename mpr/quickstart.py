@@ -1,0 +1,184 @@
+"""``mpr quickstart``: synthesize, prepare, train and evaluate a small model end to end.
+
+The recipe names its data (``data.train.root``); when that folder holds no dataset yet, the
+synthesizer plugin (default ``simworld``) writes one there. The model is evaluated untrained
+and trained, on clear and on weather-degraded queries, and everything is logged to MLflow.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import MprError, RecipeError
+from .recipe import Recipe, load_recipe
+from .validate import check_recipe
+
+DEFAULT_RECIPE = Path("recipes/quickstart/fusion.yaml")
+DEFAULT_WEATHER = ("fog:preset=mulran", "fog:visibility=50")
+QUICKSTART_MARKER = "simworld.json"
+TABLE_METRICS: tuple[tuple[str, str], ...] = (
+    ("ar1", "AR@1"), ("ar5", "AR@5"), ("ar10", "AR@10"), ("max_f1", "max F1"),
+)
+
+Log = Callable[[str], None]
+ContextFactory = Callable[[], contextlib.AbstractContextManager[Any]]
+
+
+def _no_progress() -> contextlib.AbstractContextManager[Any]:
+    return contextlib.nullcontext(None)
+
+
+@dataclass
+class QuickstartRow:
+    """One model's metrics per query condition ("clear", "fog ...")."""
+
+    label: str
+    conditions: dict[str, dict[str, float]]
+    run_id: str | None = None
+
+
+@dataclass
+class QuickstartResult:
+    rows: list[QuickstartRow] = field(default_factory=list)
+    conditions: list[str] = field(default_factory=list)
+    seconds: dict[str, float] = field(default_factory=dict)
+    tracking_uri: str = ""
+    checkpoints: dict[str, Path] = field(default_factory=dict)
+
+    def ar1(self, label: str, condition: str = "clear") -> float:
+        row = next(r for r in self.rows if r.label == label)
+        return row.conditions[condition]["ar1"]
+
+
+def data_root(recipe: Mapping[str, Any]) -> Path:
+    train = (recipe.get("data") or {}).get("train")
+    if not isinstance(train, Mapping) or "root" not in train:
+        raise RecipeError("data.train.root: the quickstart recipe must name its dataset folder")
+    return Path(str(train["root"]))
+
+
+def ensure_dataset(
+    root: Path,
+    seed: int,
+    synthesizer: str = "simworld",
+    preset: str = "quickstart",
+    fmt: str = "mulran",
+    progress: Callable[[int, int], None] | None = None,
+) -> bool:
+    """Synthesize the dataset under ``root`` unless it is already complete; True if written."""
+    if (root / QUICKSTART_MARKER).exists():
+        return False
+    from .plugins import get_registries
+
+    registry = get_registries().synthesizers
+    if synthesizer not in registry:
+        raise MprError(
+            f"no synthesizer '{synthesizer}' is installed (valid: {registry.list() or 'none'}); "
+            f"the quickstart needs one to create {root}"
+        )
+    registry.build({"name": synthesizer}).generate(root, preset, seed, fmt, progress)
+    return True
+
+
+def _label(recipe: Recipe) -> str:
+    """A short row label: the recipe file's stem (``fusion``, ``lidar_only``)."""
+    return recipe.path.stem if recipe.path else recipe.name
+
+
+def _conditions(report: Any, split: str) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for result in report.results:
+        if result.split != split or not result.primary_precision:
+            continue
+        name = "clear" if result.variant.clear else result.variant.label
+        out[name] = result.metric_dict()
+    return out
+
+
+def _evaluate(
+    recipe: Mapping[str, Any], weather: Sequence[str], progress: ContextFactory, **kw: Any
+) -> Any:
+    from .evaluation import evaluate
+
+    with progress() as bars:
+        return evaluate(recipe, weather=list(weather), progress=bars, **kw)
+
+
+def run_quickstart(
+    recipe_path: Path = DEFAULT_RECIPE,
+    *,
+    variants: Sequence[Path] = (),
+    overrides: Sequence[str] = (),
+    weather: Sequence[str] = DEFAULT_WEATHER,
+    seed: int = 0,
+    quiet: bool = False,
+    log: Log = print,
+    synth_progress: ContextFactory = _no_progress,
+    eval_progress: ContextFactory = _no_progress,
+    prepare: Callable[[Mapping[str, Any]], None] | None = None,
+) -> QuickstartResult:
+    """The whole quickstart; returns the metrics table it prints."""
+    import torch
+
+    from .devices import seed_everything
+    from .model import build_model
+    from .training import train
+
+    result = QuickstartResult()
+    recipes: list[Recipe] = [load_recipe(recipe_path, overrides)]
+    recipes += [load_recipe(v, overrides) for v in variants]
+    for r in recipes:
+        problems = check_recipe(r)
+        if problems:
+            listed = "\n  ".join(str(p) for p in problems)
+            raise RecipeError(f"{r.path}: {len(problems)} problem(s):\n  {listed}")
+    main = recipes[0].data
+    root = data_root(main)
+    start = time.monotonic()
+    with synth_progress() as on_synth:
+        written = ensure_dataset(root, seed, progress=on_synth)
+    if written:
+        log(f"synthesized the quickstart dataset in {root}")
+    else:
+        log(f"using the dataset in {root}")
+    result.seconds["synthesize"] = time.monotonic() - start
+    start = time.monotonic()
+    for r in recipes:
+        if prepare is not None:
+            prepare(r.data)
+    result.seconds["prepare"] = time.monotonic() - start
+    split = next(iter((main.get("data") or {}).get("test") or {}), None)
+    if split is None:
+        raise RecipeError("data.test: the quickstart recipe needs a test split")
+
+    start = time.monotonic()
+    seed_everything(int(main.get("seed", 0)))
+    untrained = build_model(main)
+    with torch.no_grad():
+        report = _evaluate(main, weather, eval_progress, model=untrained, log_checkpoint=False)
+    result.rows.append(QuickstartRow(f"{_label(recipes[0])} (untrained)",
+                                     _conditions(report, split), report.run_id))
+    result.seconds["evaluate untrained"] = time.monotonic() - start
+    for r in recipes:
+        start = time.monotonic()
+        trained = train(r.data, quiet=quiet)
+        result.seconds[f"train {r.name}"] = time.monotonic() - start
+        start = time.monotonic()
+        report = _evaluate(r.data, weather, eval_progress, checkpoint=trained.checkpoint,
+                           run_id=trained.run_id)
+        result.seconds[f"evaluate {r.name}"] = time.monotonic() - start
+        result.rows.append(QuickstartRow(_label(r), _conditions(report, split), trained.run_id))
+        result.checkpoints[_label(r)] = trained.checkpoint
+    conditions: list[str] = []
+    for row in result.rows:
+        conditions += [c for c in row.conditions if c not in conditions]
+    result.conditions = conditions
+    from .tracking import resolve_uri
+
+    result.tracking_uri = resolve_uri(main)
+    return result

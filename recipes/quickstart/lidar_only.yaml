@@ -1,0 +1,14 @@
+# The quickstart's LiDAR-only variant: the same LiDAR encoder and NetVLAD, no radar.
+extends: fusion.yaml
+name: quickstart-lidar-only
+sensors:
+  radar: !delete
+branches:
+  fusion: !delete
+  radar: !delete
+  lidar:
+    inputs: [lidar]
+    aggregator: {name: netvlad, clusters: 16, dim: 128}
+descriptor: [lidar]
+losses:
+  - {name: lazy_triplet, weight: 1.0, margin: 0.5}

@@ -1,0 +1,10 @@
+# The quickstart's radar-only variant: the same radar encoder and NetVLAD, no LiDAR.
+extends: fusion.yaml
+name: quickstart-radar-only
+sensors:
+  lidar: !delete
+branches:
+  fusion: !delete
+descriptor: [radar]
+losses:
+  - {name: lazy_triplet, weight: 1.0, margin: 0.5}
