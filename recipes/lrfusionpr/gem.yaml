@@ -1,8 +1,9 @@
-# The fusion branch's NetVLAD swapped for GeM pooling projected to the same 256 dimensions.
-# (The radar branch keeps its NetVLAD: an extending recipe cannot drop the inherited
-# `clusters: 32`, which GeM does not have.)
+# Both NetVLADs swapped for GeM pooling projected to the same 256 dimensions. A component
+# whose name changes is replaced whole, so NetVLAD's inherited settings do not carry over.
 extends: base.yaml
 name: lrfusionpr-gem
 branches:
   fusion:
+    aggregator: {name: gem, dim: 256}
+  radar:
     aggregator: {name: gem, dim: 256}
