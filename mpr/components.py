@@ -8,13 +8,15 @@ and converters derive from the classes here.
 from __future__ import annotations
 
 import abc
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .errors import DatasetError
 from .frames import Frame, PointCloud, PolarScan, SensorData, rotate_sensor_data
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -88,6 +90,40 @@ class Dataset(abc.ABC):
     def skipped(self) -> list[Skipped]:
         """Frames or files left out so far (``on_error: skip``, missing sync, ...)."""
         return []
+
+
+class SkippingDataset(Dataset):
+    """A dataset with an ``on_error`` setting: ``raise`` on a bad file, or ``skip`` it and list
+    it in ``skipped`` (the subclass validates the value before calling ``__init__``)."""
+
+    def __init__(self, on_error: str) -> None:
+        self.on_error = on_error
+        self._skipped: list[Skipped] = []
+
+    @property
+    def skipped(self) -> list[Skipped]:
+        return list(self._skipped)
+
+    def _skip(self, item: str | Path, reason: str) -> None:
+        """List ``item`` as left out, whatever ``on_error`` says."""
+        self._skipped.append(Skipped(str(item), reason))
+
+    def _fail(self, path: str | Path, problem: str) -> None:
+        """Raise ``DatasetError(path, problem)`` under ``on_error: raise``, else list it."""
+        if self.on_error == "raise":
+            raise DatasetError(path, problem)
+        self._skip(path, problem)
+
+    @contextmanager
+    def _listing_failures(self, item: str | Path | None = None) -> Iterator[None]:
+        """Let a ``DatasetError`` in the block propagate; under ``on_error: skip`` first list
+        it (under ``item``, or the error's path)."""
+        try:
+            yield
+        except DatasetError as exc:
+            if self.on_error == "skip":
+                self._skip(exc.path if item is None else item, exc.problem)
+            raise
 
 
 class Augmentation(abc.ABC):

@@ -12,7 +12,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from mpr.components import Dataset, Representation, Skipped
+from mpr.components import Representation, SkippingDataset
 from mpr.data.split import Split, SplitFrame
 from mpr.errors import DatasetError
 from mpr.frames import Frame, PointCloud, PolarScan, Pose2D, SensorData
@@ -21,17 +21,16 @@ from mpr.registry import Registries
 LAYOUT = "expected poses.csv, lidar/<id>.bin (float32 N x 3) and radar/<id>.npy (uint8 A x R)"
 
 
-class ToyDataset(Dataset):
+class ToyDataset(SkippingDataset):
     """Frames on a straight line, 2 m apart; every third frame is a database frame."""
 
     #: Seconds each ``load`` sleeps (set by tests that interrupt a prepare).
     delay: ClassVar[float] = 0.0
 
     def __init__(self, root: str = "", split: str = "all", on_error: str = "skip") -> None:
+        super().__init__(on_error)
         self.root = Path(root)
         self.split_name = split
-        self.on_error = on_error
-        self._skipped: list[Skipped] = []
 
     def check(self) -> None:
         if not self.root.is_dir():
@@ -42,10 +41,6 @@ class ToyDataset(Dataset):
     @property
     def sensors(self) -> dict[str, str]:
         return {"lidar": "points", "radar": "polar_scan"}
-
-    @property
-    def skipped(self) -> list[Skipped]:
-        return list(self._skipped)
 
     def _rows(self) -> list[tuple[str, float, float, float, float]]:
         rows = []
@@ -58,7 +53,7 @@ class ToyDataset(Dataset):
         frames: list[SplitFrame] = []
         for fid, t, x, y, yaw in self._rows():
             if not (self.root / "lidar" / f"{fid}.bin").is_file():
-                self._skipped.append(Skipped(fid, "missing lidar file"))
+                self._skip(fid, "missing lidar file")
                 continue
             frames.append(SplitFrame(fid, x, y, yaw, t, "s0"))
         out = Split(name=self.split_name)

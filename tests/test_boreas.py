@@ -13,6 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 
 from fixtures import boreas_writer as bw  # noqa: E402
+from fixtures.navtech import encoder_counts, polar_bev_peak_cells  # noqa: E402
 from mpr_boreas.dataset import Boreas  # noqa: E402
 
 from mpr.errors import DatasetError, RegistryError  # noqa: E402
@@ -43,7 +44,7 @@ def _power(k: int) -> np.ndarray:
 
 
 def _encoder() -> np.ndarray:
-    return (np.arange(N_AZ) * (5600 // N_AZ)).astype(np.uint16)
+    return encoder_counts(N_AZ)
 
 
 def _lidar_points(k: int) -> np.ndarray:
@@ -315,8 +316,6 @@ def test_odd_file_names_named(root: Path) -> None:
 
 def test_radar_and_lidar_land_in_the_same_bev_cell(tmp_path: Path) -> None:
     """A target 41 m to the right seen by both sensors renders into one polar BEV cell."""
-    from mpr import get_registries
-
     write_session(tmp_path, DB, line(1, 1.0), T_DB)
     write_session(tmp_path, SNOW, line(1, 1.0), T_SNOW)
     # LiDAR (z-up, y left) -> radar (z-down, y right): no offset, no yaw.
@@ -330,13 +329,8 @@ def test_radar_and_lidar_land_in_the_same_bev_cell(tmp_path: Path) -> None:
     target = [[0.0, -41.0, 0.0, 1.0, 0.0, 0.0]]  # 41 m to the right in the z-up LiDAR frame
     bw.lidar_bin(tmp_path / DB / "lidar" / f"{T_DB - 30_000}.bin", np.array(target))
     frame = Boreas(root=str(tmp_path)).load(f"{DB}/{T_DB}")
-    bev = get_registries().representations.build(
-        {"name": "polar_bev", "rows": 50, "cols": 225, "max_range": 80.0}
-    )
-    radar_img = bev.render(frame.sensors["radar"])[0]
-    lidar_img = bev.render(frame.sensors["lidar"])[0]
-    cell = np.unravel_index(np.argmax(lidar_img), lidar_img.shape)
-    assert np.unravel_index(np.argmax(radar_img), radar_img.shape) == cell
+    radar_cell, cell = polar_bev_peak_cells(frame)
+    assert radar_cell == cell
     assert cell[0] == 25
 
 

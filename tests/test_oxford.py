@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 sys.path.insert(0, str(Path(__file__).parent))
 
 from fixtures import oxford_writer as ow  # noqa: E402
+from fixtures.navtech import encoder_counts, polar_bev_peak_cells  # noqa: E402
 from mpr_oxford.dataset import OxfordRadarRobotCar  # noqa: E402
 
 from mpr.errors import DatasetError, RegistryError  # noqa: E402
@@ -47,7 +48,7 @@ def _power(k: int) -> np.ndarray:
 
 
 def _encoder() -> np.ndarray:
-    return (np.arange(N_AZ) * (5600 // N_AZ)).astype(np.uint16)
+    return encoder_counts(N_AZ)
 
 
 def write_session(
@@ -351,8 +352,6 @@ def test_unknown_frame_id(root: Path) -> None:
 
 def test_radar_and_lidar_land_in_the_same_bev_cell(tmp_path: Path) -> None:
     """A target 41 m to the right seen by both sensors renders into one polar BEV cell."""
-    from mpr import get_registries
-
     write_session(tmp_path, DB, line(1, 1.0))
     write_session(tmp_path, QUERY, line(1, 1.0), t0=T0 + 10**9)
     for name in ("radar", "velodyne_left"):
@@ -365,13 +364,8 @@ def test_radar_and_lidar_land_in_the_same_bev_cell(tmp_path: Path) -> None:
     # In the z-down SDK frame (y to the right), 41 m to the right is +y.
     ow.velodyne_bin(tmp_path / DB / "velodyne_left" / f"{T0 + 10_000}.bin", [[0, 41.0, 0, 1]])
     frame = OxfordRadarRobotCar(root=str(tmp_path)).load(f"{DB}/{T0}")
-    bev = get_registries().representations.build(
-        {"name": "polar_bev", "rows": 50, "cols": 225, "max_range": 80.0}
-    )
-    radar_img = bev.render(frame.sensors["radar"])[0]
-    lidar_img = bev.render(frame.sensors["lidar"])[0]
-    cell = np.unravel_index(np.argmax(lidar_img), lidar_img.shape)
-    assert np.unravel_index(np.argmax(radar_img), radar_img.shape) == cell
+    radar_cell, cell = polar_bev_peak_cells(frame)
+    assert radar_cell == cell
     assert cell[0] == 25  # 41 m of 80 m over 50 rows (1.6 m each)
 
 

@@ -162,3 +162,22 @@ def random_fraction(
     chosen = [x for i, x in enumerate(items) if i in pick]
     rest = [x for i, x in enumerate(items) if i not in pick]
     return chosen, rest
+
+
+def zero_shot_roles(
+    database: Sequence[SplitFrame],
+    queries: Sequence[SplitFrame],
+    greedy_distance: float,
+    query_radius: float,
+) -> tuple[list[SplitFrame], list[SplitFrame], int]:
+    """Test roles from a database session and a query session.
+
+    Both are greedily subsampled at ``greedy_distance``; a subsampled query is kept if a
+    database frame lies within ``query_radius``. Returns (database, test queries, number of
+    subsampled queries dropped for having no database neighbour).
+    """
+    db = [database[i] for i in greedy_subsample(positions(database), greedy_distance)]
+    q = [queries[i] for i in greedy_subsample(positions(queries), greedy_distance)]
+    keep = has_neighbour(positions(q), positions(db), query_radius)
+    kept = [f for f, k in zip(q, keep, strict=True) if k]
+    return db, kept, int((~keep).sum())

@@ -12,16 +12,17 @@ from pathlib import Path
 
 import numpy as np
 
-from mpr.components import Dataset, Skipped
-from mpr.data.split import Split, SplitFrame, greedy_subsample, has_neighbour
-from mpr.errors import DatasetError, RegistryError
+from mpr.data.sessions import SessionPairDataset, check_session_layout
+from mpr.data.split import SplitFrame
+from mpr.data.sync import nearest
+from mpr.errors import RegistryError
 from mpr.frames import Frame, PointCloud, PolarScan, Pose2D
 
 from .calib import read_transform, to_radar_z_up
 from .lidar import FIELDS, read_lidar_bin, size_problem
 from .poses import read_pose_table
 from .radar import png_header_problem, read_radar_png, resolution_at, to_ccw_azimuths
-from .timestamps import nearest_index, stamped_files
+from .timestamps import stamped_files
 
 DATABASE = "boreas-2020-12-18-13-44"
 #: Named protocols: (database session (clear), query session).
@@ -54,13 +55,17 @@ class _Record:
     yaw: float
 
 
-class Boreas(Dataset):
+class Boreas(SessionPairDataset[_Record]):
     """Boreas sessions read from the files as distributed.
 
     Protocol (zero-shot, test only): database = the clear session, test queries = a snow or
     rain session, each greedily subsampled at ``greedy_distance``; a query is kept if a
     database frame lies within ``query_radius``.
     """
+
+    name = "boreas"
+    protocols = PROTOCOLS
+    paper_sizes = PAPER_SIZES
 
     def __init__(
         self,
@@ -102,22 +107,11 @@ class Boreas(Dataset):
                 non-PNG or wrongly shaped files are reported (or skipped) before work starts
                 (about 0.1 ms per file from a warm disk cache); without it they fail at load.
         """
-        _choice("split", split, (*PROTOCOLS, "custom"))
-        _choice("on_error", on_error, ("raise", "skip"))
-        db, query = PROTOCOLS.get(split, ("", ""))
-        self.root = Path(root)
-        self.split_name = split
-        self.on_error = on_error
-        self.database_session = database_session or db
-        self.query_session = query_session or query
-        if not self.database_session or not self.query_session:
-            raise RegistryError(
-                "dataset 'boreas': split 'custom' needs database_session and query_session"
-            )
+        super().__init__(
+            root, split, on_error, database_session, query_session, greedy_distance, query_radius
+        )
         if range_resolution < 0:
             raise RegistryError(f"dataset 'boreas': range_resolution {range_resolution} < 0")
-        self.greedy_distance = float(greedy_distance)
-        self.query_radius = float(query_radius)
         self.lidar_tolerance = float(lidar_tolerance)
         self.pose_tolerance = float(pose_tolerance)
         self.range_resolution = float(range_resolution)
@@ -125,89 +119,28 @@ class Boreas(Dataset):
         self.azimuth_clockwise = bool(azimuth_clockwise)
         self.azimuth_offset = float(azimuth_offset)
         self.check_headers = bool(check_headers)
-        self._records: dict[str, _Record] | None = None
-        self._by_session: dict[str, list[_Record]] = {}
         self._transforms: dict[str, np.ndarray] = {}
-        self._skipped: list[Skipped] = []
-        self._checked = False
 
     # -- contract ---------------------------------------------------------------------------
     @property
     def sensors(self) -> dict[str, str]:
         return {"lidar": "points", "radar": "polar_scan"}
 
-    @property
-    def skipped(self) -> list[Skipped]:
-        return list(self._skipped)
-
-    @property
-    def sessions(self) -> tuple[str, str]:
-        return (self.database_session, self.query_session)
-
     def check(self) -> None:
-        if not self.root.is_dir():
-            raise DatasetError(self.root, f"dataset root not found; expected layout:\n{LAYOUT}")
         needed = (
             ("radar", True),
             ("lidar", True),
             ("applanix/radar_poses.csv", False),
             ("calib/T_radar_lidar.txt", False),
         )
-        for session in self.sessions:
-            for rel, is_dir in needed:
-                path = self.root / session / rel
-                if not (path.is_dir() if is_dir else path.is_file()):
-                    present = sorted(p.name for p in self.root.iterdir() if p.is_dir())[:10]
-                    raise DatasetError(
-                        path,
-                        f"missing {'folder' if is_dir else 'file'} for session '{session}'; "
-                        f"expected layout:\n{LAYOUT}\nsessions found under the root: "
-                        f"{', '.join(present) or 'none'}",
-                    )
+        check_session_layout(self.root, self.sessions, needed, LAYOUT)
         self._checked = True
 
-    def split(self) -> Split:
-        self._index()
-        db_all = self._by_session[self.database_session]
-        q_all = self._by_session[self.query_session]
-        db = [db_all[i] for i in greedy_subsample(_xy(db_all), self.greedy_distance)]
-        q = [q_all[i] for i in greedy_subsample(_xy(q_all), self.greedy_distance)]
-        keep = has_neighbour(_xy(q), _xy(db), self.query_radius)
-        queries = [r for r, k in zip(q, keep, strict=True) if k]
-        meta = {
-            "dataset": "boreas",
-            "protocol": self.split_name,
-            "zero_shot": True,
-            "database_session": self.database_session,
-            "query_session": self.query_session,
-            "greedy_distance": self.greedy_distance,
-            "query_radius": self.query_radius,
-            "frames_indexed": {s: len(v) for s, v in self._by_session.items()},
-            "queries_without_database_neighbour": int((~keep).sum()),
-        }
-        paper = PAPER_SIZES.get(self.split_name)
-        if paper:
-            meta["paper_sizes"] = {"database": paper[0], "test_query": paper[1]}
-        return Split(
-            name=f"boreas-{self.split_name}",
-            database=[_split_frame(r) for r in db],
-            test_query=[_split_frame(r) for r in queries],
-            meta=meta,
-        )
-
     def load(self, frame_id: str) -> Frame:
-        rec = self._index().get(frame_id)
-        if rec is None:
-            raise DatasetError(
-                self.root, f"unknown frame id '{frame_id}' (expected '<session>/<radar stamp>')"
-            )
-        try:
+        rec = self._record(frame_id, "<session>/<radar stamp>")
+        with self._listing_failures():
             radar = self._read_radar(rec)
             points = read_lidar_bin(rec.lidar_path)
-        except DatasetError as exc:
-            if self.on_error == "skip":
-                self._skipped.append(Skipped(exc.path, exc.problem))
-            raise
         points = to_radar_z_up(points, self._transforms[rec.session])
         return Frame(
             id=rec.id,
@@ -217,6 +150,9 @@ class Boreas(Dataset):
             sources=(str(rec.radar_path), str(rec.lidar_path)),
         )
 
+    def _split_frame(self, r: _Record) -> SplitFrame:
+        return SplitFrame(r.id, r.x, r.y, r.yaw, r.t_ns * 1e-9, r.session)
+
     # -- reading ----------------------------------------------------------------------------
     def _read_radar(self, rec: _Record) -> PolarScan:
         image = read_radar_png(rec.radar_path)
@@ -224,25 +160,7 @@ class Boreas(Dataset):
         resolution = self.range_resolution or resolution_at(rec.t_ns)
         return PolarScan(image.power, resolution, az, self.range_offset)
 
-    def _fail(self, path: Path | str, problem: str) -> None:
-        if self.on_error == "raise":
-            raise DatasetError(path, problem)
-        self._skipped.append(Skipped(str(path), problem))
-
     # -- index ------------------------------------------------------------------------------
-    def _index(self) -> dict[str, _Record]:
-        if self._records is not None:
-            return self._records
-        if not self._checked:
-            self.check()
-        records: dict[str, _Record] = {}
-        for session in dict.fromkeys(self.sessions):
-            rows = self._index_session(session)
-            self._by_session[session] = rows
-            records.update((r.id, r) for r in rows)
-        self._records = records
-        return records
-
     def _index_session(self, session: str) -> list[_Record]:
         base = self.root / session
         self._transforms[session] = read_transform(base / "calib" / "T_radar_lidar.txt")
@@ -256,14 +174,8 @@ class Boreas(Dataset):
             return []
         radar_t = np.array(sorted(radar_files), dtype=np.int64)
         lidar_t = np.array(sorted(lidar_files), dtype=np.int64)
-        pose_idx = nearest_index(poses.t_ns, radar_t)
-        pose_gap = np.abs(poses.t_ns[pose_idx] - radar_t)
-        if len(lidar_t):
-            lidar_idx = nearest_index(lidar_t, radar_t)
-            lidar_gap = np.abs(lidar_t[lidar_idx] - radar_t)
-        else:
-            lidar_idx = np.zeros(len(radar_t), dtype=np.int64)
-            lidar_gap = np.full(len(radar_t), np.iinfo(np.int64).max)
+        pose_idx, pose_gap = nearest(poses.t_ns, radar_t)
+        lidar_idx, lidar_gap = nearest(lidar_t, radar_t)
 
         out: list[_Record] = []
         for i, t in enumerate(radar_t.tolist()):
@@ -311,18 +223,3 @@ def _size_problem(radar_path: Path, lidar_path: Path) -> tuple[Path, str] | None
         return radar_path, "empty file"
     problem = size_problem(lidar_path.stat().st_size)
     return (lidar_path, problem) if problem else None
-
-
-def _choice(name: str, value: str, valid: tuple[str, ...]) -> None:
-    if value not in valid:
-        raise RegistryError(
-            f"dataset 'boreas': {name} '{value}' is not valid; valid: {', '.join(valid)}"
-        )
-
-
-def _xy(records: list[_Record]) -> np.ndarray:
-    return np.array([(r.x, r.y) for r in records], dtype=np.float64).reshape(-1, 2)
-
-
-def _split_frame(r: _Record) -> SplitFrame:
-    return SplitFrame(r.id, r.x, r.y, r.yaw, r.t_ns * 1e-9, r.session)

@@ -5,8 +5,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
-
 #: Values at or above this are nanoseconds (1e17 ns is 1973; 1e17 us is year 5000).
 NS_THRESHOLD = 10**17
 
@@ -38,13 +36,3 @@ def stamped_files(folder: Path, suffix: str) -> tuple[dict[int, Path], list[str]
             elif entry.name.endswith(suffix):
                 odd.append(entry.path)
     return found, sorted(odd)
-
-
-def nearest_index(sorted_t: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Index of the nearest element of non-empty ``sorted_t`` for each ``t`` (vectorised)."""
-    if len(sorted_t) == 1:
-        return np.zeros(len(t), dtype=np.int64)
-    right = np.clip(np.searchsorted(sorted_t, t), 1, len(sorted_t) - 1)
-    left = right - 1
-    pick_left = (t - sorted_t[left]) <= (sorted_t[right] - t)
-    return np.where(pick_left, left, right).astype(np.int64)

@@ -8,15 +8,16 @@ from pathlib import Path
 
 import numpy as np
 
-from mpr.components import Dataset, Skipped
+from mpr.components import SkippingDataset
 from mpr.data.split import Split, SplitFrame
+from mpr.data.sync import nearest
 from mpr.errors import DatasetError
 from mpr.frames import Frame, PointCloud, PolarScan, Pose2D
 
 from .extrinsics import ouster_to_radar
 from .files import OUSTER_FIELDS, read_global_pose, read_ouster_bin, read_polar_png, stamps_in
 from .protocols import GENERIC, PROTOCOLS, Protocol, mulran_roles
-from .sync import interpolate, nearest, planar
+from .sync import interpolate, planar
 
 FAULTY_SCANS = [1566279795718079314]  # an Ouster scan the reference code leaves out
 LAYOUT = """expected layout (either form per sequence):
@@ -48,7 +49,7 @@ def sensor_folders(sequence: Path) -> tuple[Path | None, Path | None]:
     return lidar, radar
 
 
-class MulRanDataset(Dataset):
+class MulRanDataset(SkippingDataset):
     """MulRan sequences; one frame per radar scan, synchronised with the nearest Ouster scan.
 
     Frame id ``<Sequence>/<radar ns>``. ``radar``: PolarScan of the polar PNG transposed to one
@@ -148,10 +149,10 @@ class MulRanDataset(Dataset):
             )
         if part == "train" and not self.protocol.training:
             raise DatasetError(root, f"split '{split}' is test only; set part: test")
+        super().__init__(on_error)
         self.root = str(root)
         self.split_name = split
         self.part = part
-        self.on_error = on_error
         self.test_radius = float(test_radius)
         self.train_boundary = float(train_boundary)
         self.lidar_tolerance = float(lidar_tolerance)
@@ -165,17 +166,12 @@ class MulRanDataset(Dataset):
         self.exclude_scans = {int(s) for s in exclude_scans}
         self._sequences: dict[str, SequenceIndex] = {}
         self._frames: dict[str, tuple[str, int]] = {}
-        self._skipped: list[Skipped] = []
         self._lidar_to_radar = ouster_to_radar()
 
     # ------------------------------------------------------------------ contract
     @property
     def sensors(self) -> dict[str, str]:
         return {"lidar": "points", "radar": "polar_scan"}
-
-    @property
-    def skipped(self) -> list[Skipped]:
-        return list(self._skipped)
 
     def sequences(self) -> tuple[str, ...]:
         """The sequences this split reads (database first)."""
@@ -242,13 +238,9 @@ class MulRanDataset(Dataset):
         name, i = self._frames[frame_id]
         seq = self._sequences[name]
         radar_path, lidar_path = seq.radar_files[i], seq.lidar_files[i]
-        try:
+        with self._listing_failures():
             image = read_polar_png(radar_path)
             points = read_ouster_bin(lidar_path, self.beams)
-        except DatasetError as exc:
-            if self.on_error == "skip":
-                self._skipped.append(Skipped(exc.path, exc.problem))
-            raise
         if self.apply_extrinsics:
             m = self._lidar_to_radar
             points = points.copy()
@@ -295,8 +287,9 @@ class MulRanDataset(Dataset):
         keep_l = ~np.isin(lidar_t, list(self.exclude_scans))
         lidar_t = lidar_t[keep_l]
         lidar_files = [p for p, k in zip(lidar_files, keep_l, strict=True) if k]
-        li, l_gap = nearest(radar_t, lidar_t)
-        pi, p_gap = nearest(radar_t, pose_t)
+        # A tie goes to the later stamp, as in the reference's ``find_nearest_ndx``.
+        li, l_gap = nearest(lidar_t, radar_t, later_on_tie=True)
+        pi, p_gap = nearest(pose_t, radar_t, later_on_tie=True)
         ok_l = l_gap <= round(self.lidar_tolerance * 1e9)
         ok_p = p_gap <= round(self.pose_tolerance * 1e9)
         for j in np.flatnonzero(~(ok_l & ok_p)):
@@ -309,7 +302,7 @@ class MulRanDataset(Dataset):
             problem = f"no {what} within {tol} s of this radar scan ({far})"
             if self.on_error == "raise":
                 raise DatasetError(radar_files[j], problem + "; set on_error: skip to leave it out")
-            self._skipped.append(Skipped(str(radar_files[j]), problem))
+            self._skip(radar_files[j], problem)
         good = np.flatnonzero(ok_l & ok_p)
         planar_poses = planar(poses)
         if self.pose_sync == "nearest":

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from mpr.data.readers import read_float32_records
 from mpr.errors import DatasetError
 
 OUSTER_FIELDS: tuple[str, ...] = ("x", "y", "z", "intensity", "ring")
@@ -16,17 +17,7 @@ def read_ouster_bin(path: str | Path, beams: int = 64) -> np.ndarray:
     """N x 5 float32 (x, y, z, intensity, ring) of an Ouster scan, invalid all-zero points
     dropped. Points are stored column by column, ``beams`` per column, so ring = index % beams."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise DatasetError(path, f"cannot read Ouster scan ({exc.strerror or exc})") from exc
-    if len(raw) % 16:
-        raise DatasetError(
-            path,
-            f"truncated Ouster scan: {len(raw)} bytes is not a whole number of 16-byte points "
-            "(float32 x, y, z, intensity)",
-        )
-    pts = np.frombuffer(raw, dtype="<f4").reshape(-1, 4)
+    pts = read_float32_records(path, 4, "Ouster scan", "float32 x, y, z, intensity")
     if len(pts) % beams:
         raise DatasetError(
             path,

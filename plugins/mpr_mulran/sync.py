@@ -1,22 +1,8 @@
-"""Time synchronisation of MulRan's radar frames with Ouster scans and poses (vectorised)."""
+"""MulRan poses at radar times (vectorised); nearest-stamp pairing is ``mpr.data.sync``."""
 
 from __future__ import annotations
 
 import numpy as np
-
-
-def nearest(query: np.ndarray, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index of the nearest of sorted ``stamps`` for each query, and the absolute gap (same
-    units). A tie goes to the later stamp, as in the reference's ``find_nearest_ndx``."""
-    query = np.asarray(query, dtype=np.int64)
-    if len(stamps) == 0:
-        return np.zeros(len(query), dtype=np.int64), np.full(len(query), np.iinfo(np.int64).max)
-    hi = np.clip(np.searchsorted(stamps, query), 0, len(stamps) - 1)
-    lo = np.clip(hi - 1, 0, len(stamps) - 1)
-    d_hi = np.abs(stamps[hi] - query)
-    d_lo = np.abs(query - stamps[lo])
-    pick = np.where(d_lo < d_hi, lo, hi)
-    return pick, np.minimum(d_lo, d_hi)
 
 
 def planar(poses: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mpr.components import Dataset, Skipped
+from mpr.components import SkippingDataset
 from mpr.data.split import Split, SplitFrame
 from mpr.errors import DatasetError
 from mpr.frames import Frame, PointCloud, Pose2D
@@ -20,7 +20,7 @@ from .protocols import (
     day_cut_roles,
     imported_roles,
 )
-from .sweeps import RADAR_OUT_FIELDS, RadarFilter, aggregate_radar
+from .sweeps import RADAR_OUT_FIELDS, RadarFilter, aggregate_radar, require_file
 from .tables import LIDAR_CHANNEL, RADAR_CHANNELS, TABLES, KeyFrame, VersionTables, load_version
 
 DEFAULT_VERSIONS = ["v1.0-trainval", "v1.0-test"]
@@ -37,7 +37,7 @@ LAYOUT = """expected layout:
     <version>/{%s}.json   for each of versions: %s"""
 
 
-class NuScenesDataset(Dataset):
+class NuScenesDataset(SkippingDataset):
     """nuScenes read straight from its JSON tables and point files (no devkit needed).
 
     Frames are keyframe samples, id = sample token. ``lidar``: LIDAR_TOP points (x, y, z,
@@ -116,7 +116,7 @@ class NuScenesDataset(Dataset):
         self.root = str(root)
         self.split_name = split
         self.versions = list(versions)
-        self.on_error = on_error
+        super().__init__(on_error)
         self.protocol = self._protocol(split, location, day_cut, val_fraction)
         self.database_distance = float(database_distance)
         self.query_radius = float(query_radius)
@@ -132,7 +132,6 @@ class NuScenesDataset(Dataset):
         )
         self._tables: dict[str, VersionTables] | None = None
         self._frames: dict[str, KeyFrame] = {}
-        self._skipped: list[Skipped] = []
 
     def _protocol(
         self,
@@ -161,10 +160,6 @@ class NuScenesDataset(Dataset):
     @property
     def sensors(self) -> dict[str, str]:
         return {"lidar": "points", "radar": "points"}
-
-    @property
-    def skipped(self) -> list[Skipped]:
-        return list(self._skipped)
 
     def check(self) -> None:
         root = Path(self.root)
@@ -246,18 +241,9 @@ class NuScenesDataset(Dataset):
         root = Path(self.root)
         lidar_sd = vt.sample_data[kf.lidar]
         lidar_path = root / lidar_sd["filename"]
-        try:
-            if not lidar_path.is_file():
-                raise DatasetError(
-                    lidar_path,
-                    f"missing file (referenced by sample_data {kf.lidar} in "
-                    f"{vt.table_path('sample_data')})",
-                )
+        with self._listing_failures(lidar_path):
+            require_file(vt, lidar_path, kf.lidar)
             pts = read_lidar_bin(lidar_path)
-        except DatasetError as exc:
-            if self.on_error == "skip":
-                self._skipped.append(Skipped(str(lidar_path), exc.problem))
-            raise
         d = self.lidar_min_distance
         pts = pts[~((np.abs(pts[:, 0]) < d) & (np.abs(pts[:, 1]) < d))]
         channels = []
@@ -265,7 +251,7 @@ class NuScenesDataset(Dataset):
             if ch in kf.radars:
                 channels.append((i, kf.radars[ch]))
             elif self.on_error == "skip":
-                self._skipped.append(Skipped(f"{frame_id}/{ch}", "no keyframe record"))
+                self._skip(f"{frame_id}/{ch}", "no keyframe record")
             else:
                 raise DatasetError(
                     vt.table_path("sample_data"), f"no {ch} keyframe record for sample {frame_id}"
@@ -288,8 +274,7 @@ class NuScenesDataset(Dataset):
 
     # ------------------------------------------------------------------ index
     def _skip_file(self, path: Path, exc: Exception) -> None:
-        problem = exc.problem if isinstance(exc, DatasetError) else str(exc)
-        self._skipped.append(Skipped(str(path), problem))
+        self._skip(path, exc.problem if isinstance(exc, DatasetError) else str(exc))
 
     def _index(self) -> dict[str, VersionTables]:
         """Read every version's tables once (cached in memory)."""
@@ -299,7 +284,8 @@ class NuScenesDataset(Dataset):
             frames: dict[str, KeyFrame] = {}
             for version in self.versions:
                 vt = load_version(Path(self.root), version, skip=self.on_error == "skip")
-                self._skipped.extend(Skipped(item, reason) for item, reason in vt.problems)
+                for item, reason in vt.problems:
+                    self._skip(item, reason)
                 for kf in vt.keyframes:
                     if kf.token in frames:
                         raise DatasetError(
@@ -335,10 +321,10 @@ class NuScenesDataset(Dataset):
         try:
             size = path.stat().st_size
         except OSError:
-            self._skipped.append(Skipped(str(path), f"missing LiDAR file of sample {kf.token}"))
+            self._skip(path, f"missing LiDAR file of sample {kf.token}")
             return False
         if size == 0 or size % 20:
-            self._skipped.append(Skipped(str(path), f"truncated LiDAR file ({size} bytes)"))
+            self._skip(path, f"truncated LiDAR file ({size} bytes)")
             return False
         return True
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpr.data.readers import read_float32_records
 from mpr.errors import DatasetError
 
 LIDAR_FIELDS: tuple[str, ...] = ("x", "y", "z", "intensity", "ring")
@@ -27,17 +28,8 @@ _NUMPY_TYPES = {
 def read_lidar_bin(path: str | Path) -> np.ndarray:
     """N x 5 float32 (x, y, z, intensity, ring) from a headerless LIDAR_TOP ``.pcd.bin``."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise DatasetError(path, f"cannot read LiDAR file ({exc.strerror or exc})") from exc
-    if len(raw) % 20:
-        raise DatasetError(
-            path,
-            f"truncated LiDAR file: {len(raw)} bytes is not a whole number of 20-byte points "
-            "(float32 x, y, z, intensity, ring)",
-        )
-    pts = np.frombuffer(raw, dtype="<f4").reshape(-1, 5).astype(np.float32)
+    records = read_float32_records(path, 5, "LiDAR file", "float32 x, y, z, intensity, ring")
+    pts = records.astype(np.float32)
     _check_finite(path, pts[:, :3])
     return pts
 

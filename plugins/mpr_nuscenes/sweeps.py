@@ -95,6 +95,15 @@ def transform_sweep(
     return out[~close]
 
 
+def require_file(vt: VersionTables, path: Path, token: str) -> None:
+    """Raise ``DatasetError`` if the file of sample_data ``token`` is missing."""
+    if not path.is_file():
+        raise DatasetError(
+            path,
+            f"missing file (referenced by sample_data {token} in {vt.table_path('sample_data')})",
+        )
+
+
 def aggregate_radar(
     vt: VersionTables,
     root: Path,
@@ -121,12 +130,7 @@ def aggregate_radar(
         for sd in sweep_chain(vt, token, sweeps):
             path = root / sd["filename"]
             try:
-                if not path.is_file():
-                    raise DatasetError(
-                        path,
-                        f"missing file (referenced by sample_data {sd['token']} in "
-                        f"{vt.table_path('sample_data')})",
-                    )
+                require_file(vt, path, sd["token"])
                 records = read_radar_pcd(path)
             except DatasetError as exc:
                 if on_bad_file is None:

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mpr.components import Dataset, Skipped
-from mpr.data.split import Split, SplitFrame, greedy_subsample, has_neighbour
-from mpr.errors import DatasetError, RegistryError
+from mpr.data.sessions import SessionPairDataset, check_session_layout
+from mpr.data.split import SplitFrame
+from mpr.data.sync import nearest_index
+from mpr.errors import DatasetError
 from mpr.frames import Frame, PointCloud, PolarScan, Pose2D
 
 from .extrinsics import radar_from_lidar, sensor_extrinsics, to_radar_z_up
@@ -27,7 +28,7 @@ from .navtech import (
     read_grayscale_png,
     to_ccw_azimuths,
 )
-from .poses import PoseTrack, nearest_gap_us, nearest_index, read_gps, read_ins
+from .poses import PoseTrack, nearest_gap_us, read_gps, read_ins
 from .velodyne import FIELDS, RAW_ROWS, read_velodyne
 
 #: Named protocols: database (clear) and query (adverse weather) sessions.
@@ -73,13 +74,17 @@ def _stamps(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
     return found
 
 
-class OxfordRadarRobotCar(Dataset):
+class OxfordRadarRobotCar(SessionPairDataset[_Record]):
     """Oxford Radar RobotCar sessions read from the files as distributed.
 
     Protocol (zero-shot, test only): database = one session, test queries = another, each
     greedily subsampled at ``greedy_distance``; a query is kept if a database frame lies within
     ``query_radius``.
     """
+
+    name = "oxford"
+    protocols = PROTOCOLS
+    paper_sizes = PAPER_SIZES
 
     def __init__(
         self,
@@ -131,23 +136,15 @@ class OxfordRadarRobotCar(Dataset):
                 wrongly shaped files are reported (or skipped) before work starts (about
                 0.1 ms per file from a warm disk cache); without it they fail at load.
         """
-        _choice("split", split, (*PROTOCOLS, "custom"))
-        _choice("on_error", on_error, ("raise", "skip"))
-        _choice("lidar_format", lidar_format, ("auto", "bin", "png"))
-        _choice("pose_source", pose_source, ("ins", "gps"))
-        _choice("invalid_rows", invalid_rows, ("drop", "zero", "keep"))
-        db, query = PROTOCOLS.get(split, ("", ""))
-        self.root = Path(root)
-        self.split_name = split
-        self.on_error = on_error
-        self.database_session = database_session or db
-        self.query_session = query_session or query
-        if not self.database_session or not self.query_session:
-            raise RegistryError(
-                "dataset 'oxford': split 'custom' needs database_session and query_session"
-            )
-        self.greedy_distance = float(greedy_distance)
-        self.query_radius = float(query_radius)
+        choices = (
+            ("lidar_format", lidar_format, ("auto", "bin", "png")),
+            ("pose_source", pose_source, ("ins", "gps")),
+            ("invalid_rows", invalid_rows, ("drop", "zero", "keep")),
+        )
+        super().__init__(
+            root, split, on_error, database_session, query_session, greedy_distance, query_radius,
+            choices,
+        )  # fmt: skip
         self.lidar = lidar
         self.lidar_format = lidar_format
         self.lidar_min_range = float(lidar_min_range)
@@ -160,90 +157,28 @@ class OxfordRadarRobotCar(Dataset):
         self.azimuth_clockwise = bool(azimuth_clockwise)
         self.azimuth_offset = float(azimuth_offset)
         self.check_headers = bool(check_headers)
-        self._records: dict[str, _Record] | None = None
-        self._by_session: dict[str, list[_Record]] = {}
         self._transforms: dict[str, np.ndarray] = {}
         self._extrinsics_sources: dict[str, str] = {}
-        self._skipped: list[Skipped] = []
-        self._checked = False
 
     # -- contract ---------------------------------------------------------------------------
     @property
     def sensors(self) -> dict[str, str]:
         return {"lidar": "points", "radar": "polar_scan"}
 
-    @property
-    def skipped(self) -> list[Skipped]:
-        return list(self._skipped)
-
-    @property
-    def sessions(self) -> tuple[str, str]:
-        return (self.database_session, self.query_session)
-
     def check(self) -> None:
-        layout = LAYOUT.format(lidar=self.lidar)
-        if not self.root.is_dir():
-            raise DatasetError(self.root, f"dataset root not found; expected layout:\n{layout}")
         pose_file = "gps/ins.csv" if self.pose_source == "ins" else "gps/gps.csv"
-        for session in self.sessions:
-            base = self.root / session
-            for rel, is_dir in (("radar", True), (self.lidar, True), (pose_file, False)):
-                path = base / rel
-                if not (path.is_dir() if is_dir else path.is_file()):
-                    present = sorted(p.name for p in self.root.iterdir() if p.is_dir())[:10]
-                    raise DatasetError(
-                        path,
-                        f"missing {'folder' if is_dir else 'file'} for session '{session}'; "
-                        f"expected layout:\n{layout}\nsessions found under the root: "
-                        f"{', '.join(present) or 'none'}",
-                    )
+        needed = (("radar", True), (self.lidar, True), (pose_file, False))
+        check_session_layout(self.root, self.sessions, needed, LAYOUT.format(lidar=self.lidar))
         self._checked = True
 
-    def split(self) -> Split:
-        self._index()
-        db_all = self._by_session[self.database_session]
-        q_all = self._by_session[self.query_session]
-        db = [db_all[i] for i in greedy_subsample(_xy(db_all), self.greedy_distance)]
-        q = [q_all[i] for i in greedy_subsample(_xy(q_all), self.greedy_distance)]
-        keep = has_neighbour(_xy(q), _xy(db), self.query_radius)
-        queries = [r for r, k in zip(q, keep, strict=True) if k]
-        paper = PAPER_SIZES.get(self.split_name)
-        meta = {
-            "dataset": "oxford",
-            "protocol": self.split_name,
-            "zero_shot": True,
-            "database_session": self.database_session,
-            "query_session": self.query_session,
-            "greedy_distance": self.greedy_distance,
-            "query_radius": self.query_radius,
-            "frames_indexed": {s: len(v) for s, v in self._by_session.items()},
-            "queries_without_database_neighbour": int((~keep).sum()),
-            "extrinsics": dict(self._extrinsics_sources),
-            "pose_source": self.pose_source,
-        }
-        if paper:
-            meta["paper_sizes"] = {"database": paper[0], "test_query": paper[1]}
-        return Split(
-            name=f"oxford-{self.split_name}",
-            database=[_split_frame(r) for r in db],
-            test_query=[_split_frame(r) for r in queries],
-            meta=meta,
-        )
+    def _split_meta(self) -> dict[str, object]:
+        return {"extrinsics": dict(self._extrinsics_sources), "pose_source": self.pose_source}
 
     def load(self, frame_id: str) -> Frame:
-        records = self._index()
-        rec = records.get(frame_id)
-        if rec is None:
-            raise DatasetError(
-                self.root, f"unknown frame id '{frame_id}' (expected '<session>/<radar us>')"
-            )
-        try:
+        rec = self._record(frame_id, "<session>/<radar us>")
+        with self._listing_failures():
             radar = self._read_radar(rec.radar_path)
             points = read_velodyne(rec.lidar_path, self.lidar_min_range)
-        except DatasetError as exc:
-            if self.on_error == "skip":
-                self._skipped.append(Skipped(exc.path, exc.problem))
-            raise
         points = to_radar_z_up(points, self._transforms[rec.session])
         return Frame(
             id=rec.id,
@@ -252,6 +187,9 @@ class OxfordRadarRobotCar(Dataset):
             sensors={"lidar": PointCloud(points, FIELDS), "radar": radar},
             sources=(str(rec.radar_path), str(rec.lidar_path)),
         )
+
+    def _split_frame(self, r: _Record) -> SplitFrame:
+        return SplitFrame(r.id, r.x, r.y, r.yaw, r.radar_us * 1e-6, r.session)
 
     # -- reading ----------------------------------------------------------------------------
     def _read_radar(self, path: Path) -> PolarScan:
@@ -267,25 +205,7 @@ class OxfordRadarRobotCar(Dataset):
             power[~scan.valid] = 0
         return PolarScan(np.ascontiguousarray(power), self.range_resolution, az, self.range_offset)
 
-    def _fail(self, path: Path | str, problem: str) -> None:
-        if self.on_error == "raise":
-            raise DatasetError(path, problem)
-        self._skipped.append(Skipped(str(path), problem))
-
     # -- index ------------------------------------------------------------------------------
-    def _index(self) -> dict[str, _Record]:
-        if self._records is not None:
-            return self._records
-        if not self._checked:
-            self.check()
-        records: dict[str, _Record] = {}
-        for session in dict.fromkeys(self.sessions):
-            rows = self._index_session(session)
-            self._by_session[session] = rows
-            records.update((r.id, r) for r in rows)
-        self._records = records
-        return records
-
     def _lidar_suffixes(self) -> tuple[str, ...]:
         return {"auto": (".bin", ".png"), "bin": (".bin",), "png": (".png",)}[self.lidar_format]
 
@@ -363,18 +283,3 @@ def _header_problem(radar_path: Path, lidar_path: Path) -> tuple[Path, str] | No
         if problem:
             return lidar_path, problem
     return None
-
-
-def _choice(name: str, value: str, valid: tuple[str, ...]) -> None:
-    if value not in valid:
-        raise RegistryError(
-            f"dataset 'oxford': {name} '{value}' is not valid; valid: {', '.join(valid)}"
-        )
-
-
-def _xy(records: list[_Record]) -> np.ndarray:
-    return np.array([(r.x, r.y) for r in records], dtype=np.float64).reshape(-1, 2)
-
-
-def _split_frame(r: _Record) -> SplitFrame:
-    return SplitFrame(r.id, r.x, r.y, r.yaw, r.radar_us * 1e-6, r.session)

@@ -28,6 +28,7 @@ class NavtechScan:
     """A decoded polar image, metadata split from the power bins."""
 
     timestamps_us: np.ndarray  # int64 (A,)
+    encoder_counts: np.ndarray  # float64 (A,), as stored
     encoder_angles: np.ndarray  # float64 (A,), radians as the encoder counts them
     valid: np.ndarray  # bool (A,)
     power: np.ndarray  # uint8 (A, R)
@@ -59,7 +60,8 @@ def decode_navtech(raw: np.ndarray, path: Path, encoder_size: int = ENCODER_SIZE
     encoder = meta[:, 8:10].copy().view("<u2").reshape(-1).astype(np.float64)
     angles = encoder / float(encoder_size) * (2.0 * math.pi)
     valid = meta[:, 10] == VALID_FLAG
-    return NavtechScan(timestamps, angles, valid, np.ascontiguousarray(raw[:, META_COLUMNS:]))
+    power = np.ascontiguousarray(raw[:, META_COLUMNS:])
+    return NavtechScan(timestamps, encoder, angles, valid, power)
 
 
 def to_ccw_azimuths(encoder_angles: np.ndarray, clockwise: bool, offset: float) -> np.ndarray:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpr.data.sync import nearest_index
 from mpr.errors import DatasetError
 
 INS_COLUMNS = ("timestamp", "northing", "easting", "yaw")
@@ -39,18 +40,6 @@ class PoseTrack:
         yaw = np.mod(yaw + math.pi, 2 * math.pi) - math.pi
         xyw = np.stack([np.interp(t, self.t_us, self.x), np.interp(t, self.t_us, self.y), yaw], 1)
         return xyw, ok
-
-
-def nearest_index(sorted_t: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Index of the nearest element of ``sorted_t`` for each ``t`` (vectorised)."""
-    sorted_t = np.asarray(sorted_t)
-    t = np.asarray(t)
-    right = np.clip(np.searchsorted(sorted_t, t), 1, len(sorted_t) - 1)
-    left = right - 1
-    if len(sorted_t) == 1:
-        return np.zeros(len(t), dtype=np.int64)
-    pick_left = (t - sorted_t[left]) <= (sorted_t[right] - t)
-    return np.where(pick_left, left, right).astype(np.int64)
 
 
 def nearest_gap_us(sorted_t: np.ndarray, t: np.ndarray) -> np.ndarray:
