@@ -8,21 +8,11 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
+from rich.progress import Progress
 from rich.table import Table
 
 from .apps import data_app
-from .common import SET_HELP, console, reports_errors
-
-RECIPE_ARG = typer.Argument(..., help="Path of a recipe YAML file.")
-SET_OPT = typer.Option([], "--set", help=SET_HELP)
+from .common import RECIPE_ARG, SET_OPT, console, count_columns, reports_errors
 
 
 def _positives(doc: dict[str, Any], role: str) -> str:
@@ -121,15 +111,7 @@ def run_prepare(data: dict[str, Any], workers: int | None = None, quiet: bool = 
         pipelines[id(pipe)] = pipe
     start = time.monotonic()
     rendered = 0
-    columns = (
-        TextColumn("[bold cyan]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("frames"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
+    with Progress(*count_columns("frames"), console=console, disable=quiet, transient=False) as bar:
         for key, pipe in pipelines.items():
             name = ", ".join(labels[key])
             task = bar.add_task(name, total=len(pipe.ids))

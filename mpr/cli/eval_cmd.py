@@ -11,7 +11,7 @@ import typer
 
 from ..errors import RecipeError
 from .apps import app
-from .common import SET_HELP, console, err_console, reports_errors
+from .common import SET_OPT, console, err_console, load_checked_recipe, reports_errors
 
 
 def parse_angles(text: str | None) -> list[float] | None:
@@ -32,25 +32,11 @@ def progress_bars(quiet: bool) -> Iterator[object]:
     if quiet:
         yield None
         return
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import Progress
 
-    bars = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TextColumn("eta"),
-        TimeRemainingColumn(),
-        console=err_console,
-        transient=True,
-    )
+    from ..training.progress import eta_columns
+
+    bars = Progress(*eta_columns(), console=err_console, transient=True)
 
     def factory(description: str):
         task = bars.add_task(description, total=None)
@@ -71,7 +57,7 @@ def eval_command(
     checkpoint: Path | None = typer.Option(
         None, "--checkpoint", "-c", help="mpr checkpoint to evaluate (without it: untrained)."
     ),
-    overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+    overrides: list[str] = SET_OPT,
     split: list[str] = typer.Option([], "--split", help="Only these data.test labels."),
     rotate: str | None = typer.Option(
         None, "--rotate", help="Also rotate every query by these degrees: 0,60,120,180,240,300."
@@ -99,14 +85,8 @@ def eval_command(
     """Evaluate a checkpoint on every test split of the recipe (AR@N, max F1, PR-AUC)."""
     from ..evaluation import evaluate
     from ..evaluation.report import results_table
-    from ..recipe import load_recipe
-    from ..validate import check_recipe
 
-    resolved = load_recipe(recipe, overrides)
-    problems = check_recipe(resolved)
-    if problems:
-        listed = "\n  ".join(str(p) for p in problems)
-        raise RecipeError(f"{recipe}: {len(problems)} problem(s):\n  {listed}")
+    resolved = load_checked_recipe(recipe, overrides)
     with progress_bars(quiet or as_json) as bars:
         report = evaluate(
             resolved.data,

@@ -8,12 +8,9 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from ..errors import RecipeError
-from ..recipe import load_recipe
 from ..summary import summarize
-from ..validate import check_recipe
 from .apps import model_app
-from .common import SET_HELP, console, reports_errors
+from .common import RECIPE_ARG, SET_OPT, console, load_checked_recipe, reports_errors
 
 
 def _millions(n: int) -> str:
@@ -27,16 +24,12 @@ def _giga(n: int) -> str:
 @model_app.command("summary")
 @reports_errors
 def summary(
-    recipe: Path = typer.Argument(..., help="Path of a recipe YAML file."),
-    overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+    recipe: Path = RECIPE_ARG,
+    overrides: list[str] = SET_OPT,
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
 ) -> None:
     """Parameters, output shape and multiply-accumulates (MACs) of every component."""
-    resolved = load_recipe(recipe, overrides)
-    problems = check_recipe(resolved)
-    if problems:
-        listed = "\n  ".join(str(p) for p in problems)
-        raise RecipeError(f"{recipe}: {len(problems)} problem(s):\n  {listed}")
+    resolved = load_checked_recipe(recipe, overrides)
     result = summarize(resolved.data)
     if as_json:
         typer.echo(json.dumps({"recipe": str(recipe), **result.as_dict()}, indent=2))

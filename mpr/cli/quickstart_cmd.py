@@ -9,7 +9,7 @@ import typer
 from rich.table import Table
 
 from .apps import app
-from .common import SET_HELP, console, reports_errors
+from .common import SET_OPT, console, reports_errors
 
 
 @app.command("quickstart")
@@ -21,7 +21,7 @@ def quickstart(
     variants: list[Path] = typer.Option(
         [], "--variant", help="Also train and evaluate these recipes (e.g. the LiDAR-only one)."
     ),
-    overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+    overrides: list[str] = SET_OPT,
     weather: list[str] = typer.Option(
         ["fog:preset=mulran", "fog:visibility=50"], "--weather",
         help="Weather rows on the queries, NAME:key=value (repeatable).",

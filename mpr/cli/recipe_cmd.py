@@ -12,10 +12,7 @@ from rich.table import Table
 from ..recipe import load_recipe
 from ..validate import check_recipe
 from .apps import recipe_app
-from .common import SET_HELP, console, err_console, reports_errors
-
-RECIPE_ARG = typer.Argument(..., help="Path of a recipe YAML file.", exists=False)
-SET_OPT = typer.Option([], "--set", help=SET_HELP)
+from .common import RECIPE_ARG, SET_OPT, console, err_console, reports_errors
 
 
 @recipe_app.command("show")

@@ -9,20 +9,13 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import typer
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
+from rich.progress import Progress
 
 from ..components import Synthesizer
 from ..errors import MprError
 from ..plugins import get_registries
 from .apps import data_app
-from .common import console, reports_errors
+from .common import console, count_columns, reports_errors
 
 
 @data_app.command("synth")
@@ -75,14 +68,6 @@ def synth_progress(
     quiet: bool, description: str = "synthesizing"
 ) -> Iterator[Callable[[int, int], None]]:
     """A progress bar over keyframes, as a (done, total) callback."""
-    columns = (
-        TextColumn("[bold cyan]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("keyframes"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, console=console, disable=quiet) as bar:
+    with Progress(*count_columns("keyframes"), console=console, disable=quiet) as bar:
         task = bar.add_task(description, total=None)
         yield lambda done, total: bar.update(task, completed=done, total=total)

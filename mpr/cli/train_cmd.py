@@ -8,7 +8,7 @@ import typer
 
 from ..errors import RecipeError
 from .apps import app
-from .common import SET_HELP, console, err_console, reports_errors
+from .common import SET_OPT, console, err_console, load_checked_recipe, reports_errors
 
 
 @app.command("train")
@@ -17,7 +17,7 @@ def train_command(
     recipe: Path | None = typer.Argument(
         None, help="Recipe YAML file (optional with --resume: the checkpoint's recipe is used)."
     ),
-    overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+    overrides: list[str] = SET_OPT,
     resume: str | None = typer.Option(
         None,
         "--resume",
@@ -26,18 +26,11 @@ def train_command(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Log lines only, no progress bars."),
 ) -> None:
     """Train the recipe's model; checkpoints go to <train.output>/<experiment>/<run id>/."""
-    from ..recipe import load_recipe
     from ..training import TrainingInterrupted, train
-    from ..validate import check_recipe
 
     data = None
     if recipe is not None:
-        resolved = load_recipe(recipe, overrides)
-        problems = check_recipe(resolved)
-        if problems:
-            listed = "\n  ".join(str(p) for p in problems)
-            raise RecipeError(f"{recipe}: {len(problems)} problem(s):\n  {listed}")
-        data = resolved.data
+        data = load_checked_recipe(recipe, overrides).data
     elif overrides:
         raise RecipeError("--set needs a RECIPE; a resumed run keeps its checkpoint's recipe")
     elif resume is None:

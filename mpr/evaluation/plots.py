@@ -21,6 +21,14 @@ def _pyplot():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    """Lay out, write and close ``fig``; returns ``path``."""
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def recall_curve(correct: np.ndarray, has_positive: np.ndarray) -> np.ndarray:
     """AR@N in percent for N = 1 .. k (over queries with a positive)."""
     answered = np.asarray(correct, bool)[np.asarray(has_positive, bool)]
@@ -40,10 +48,7 @@ def plot_pr(results: Sequence[VariantResult], path: Path, title: str) -> Path:
     ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1.02), ylim=(0, 1.02), title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_recall(results: Sequence[VariantResult], path: Path, title: str) -> Path:
@@ -56,10 +61,7 @@ def plot_recall(results: Sequence[VariantResult], path: Path, title: str) -> Pat
     ax.set(xlabel="N (top-N retrieved)", ylabel="AR@N (%)", title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_trajectory(result: VariantResult, db_xy: np.ndarray, path: Path, title: str) -> Path:
@@ -85,7 +87,4 @@ def plot_trajectory(result: VariantResult, db_xy: np.ndarray, path: Path, title:
     ax.set(xlabel="x (m)", ylabel="y (m)", title=title)
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)

@@ -8,9 +8,9 @@ import torch
 from torch import nn
 
 from mpr.errors import RecipeError
+from mpr.nn import LearnedPositionalEmbedding2d
 
 from .grid import check_pair, shared_grid
-from .positional import LearnedPositionalEmbedding
 
 
 def _tokens(x: torch.Tensor) -> torch.Tensor:
@@ -64,16 +64,16 @@ class PolarCrossAttention(nn.Module):
         c_lidar, c_radar = (int(c) for c in in_channels)
         self.dim = dim
         self.out_channels = c_lidar + dim
-        self.position_lidar: LearnedPositionalEmbedding | None = None
-        self.position_radar: LearnedPositionalEmbedding | None = None
+        self.position_lidar: LearnedPositionalEmbedding2d | None = None
+        self.position_radar: LearnedPositionalEmbedding2d | None = None
         if positional_embedding:
             if grid is None:
                 raise RecipeError(
                     "polar_cross_attention: positional_embedding needs in_shapes (injected by "
                     "mpr.model.build_model)"
                 )
-            self.position_lidar = LearnedPositionalEmbedding(c_lidar, *grid)
-            self.position_radar = LearnedPositionalEmbedding(c_radar, *grid)
+            self.position_lidar = LearnedPositionalEmbedding2d(c_lidar, *grid)
+            self.position_radar = LearnedPositionalEmbedding2d(c_radar, *grid)
         self.align = nn.Conv2d(c_lidar, dim, 3, 1, 1, bias=False)
         self.project_radar: nn.Conv2d | None = None
         if c_radar != dim:

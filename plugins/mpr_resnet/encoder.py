@@ -8,9 +8,9 @@ import torch
 from torch import nn
 
 from mpr.errors import RegistryError
+from mpr.nn import LearnedPositionalEmbedding2d
 
 from .blocks import make_layer
-from .positional import LearnedPositionalEmbedding
 from .pretrained import load_torchvision_weights
 
 BLOCKS: dict[int, tuple[int, int, int, int]] = {18: (2, 2, 2, 2), 34: (3, 4, 6, 3)}
@@ -93,7 +93,7 @@ class ResNetEncoder(nn.Module):
             self.add_module(f"layer{i + 1}", layer)
             channels = out
         self.out_channels = channels
-        self.position: LearnedPositionalEmbedding | None = None
+        self.position: LearnedPositionalEmbedding2d | None = None
         if positional_embedding:
             if input_shape is None:
                 raise RegistryError(
@@ -101,7 +101,7 @@ class ResNetEncoder(nn.Module):
                     "mpr.model.build_model, or pass input_shape=[C, H, W])"
                 )
             rows, cols = output_grid(int(input_shape[-2]), int(input_shape[-1]), stages)
-            self.position = LearnedPositionalEmbedding(channels, rows, cols)
+            self.position = LearnedPositionalEmbedding2d(channels, rows, cols)
         self._init_weights()
         if pretrained:
             load_torchvision_weights(self, pretrained)

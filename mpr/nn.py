@@ -1,16 +1,20 @@
-"""Learned row/column positional embeddings added to a feature map."""
+"""Small neural-network building blocks shared by plugins."""
 
 from __future__ import annotations
 
 import torch
 from torch import nn
 
+__all__ = ["LearnedPositionalEmbedding2d"]
 
-class LearnedPositionalEmbedding(nn.Module):
-    """Adds a learned embedding per row and per column of a fixed grid.
+
+class LearnedPositionalEmbedding2d(nn.Module):
+    """Adds a learned embedding per row and per column of a fixed grid to a feature map.
 
     The embedding map has ``channels`` channels: the column embedding in the first half and the
-    row embedding in the second half (the layout of the LRFusionPR reference).
+    row embedding in the second half (the layout of the LRFusionPR reference). The parameters
+    are ``row_embed.weight`` (rows x channels/2) and ``col_embed.weight`` (cols x channels/2);
+    converted checkpoints rely on these names.
     """
 
     def __init__(self, channels: int, rows: int, cols: int) -> None:
