@@ -26,34 +26,29 @@ def _positives(doc: dict[str, Any], role: str) -> str:
 
 
 def _print_info(report: dict[str, Any]) -> None:
-    table = Table(title=f"datasets of recipe '{report['recipe']}'", show_lines=True)
-    for col in ("label", "dataset", "database", "train q", "val q", "test q", "skipped"):
-        table.add_column(col, justify="left" if col in ("label", "dataset") else "right")
-    table.add_column("positives train q\nmin / median")
-    table.add_column("positives test q\nmin / median")
-    table.add_column("sensors")
-    table.add_column("prepared")
+    """One two-column table per dataset: readable at any terminal width."""
+    console.print(f"[bold]datasets of recipe '{report['recipe']}'[/]", highlight=False)
     for d in report["datasets"]:
         f = d["frames"]
-        sensors = "\n".join(
-            f"{name} ({s['kind']})" + (f" -> {', '.join(s['used_by'])}" if s["used_by"] else "")
-            for name, s in d["sensors"].items()
+        table = Table(
+            title=f"[bold cyan]{d['label']}[/] ({d['role']}): {d['dataset']}, split {d['split']}",
+            show_header=False, title_justify="left",
         )
-        prepared = "\n".join(f"{s}: {frac:.0%}" for s, frac in d["prepared"].items())
-        table.add_row(
-            f"[bold cyan]{d['label']}[/] [dim]({d['role']})[/]",
-            f"{d['dataset']}\n[dim]{d['split']}[/]",
-            str(f["database"]),
-            str(f["train_query"]),
-            str(f["val_query"]),
-            str(f["test_query"]),
-            str(d["skipped"]["count"]),
-            _positives(d, "train_query"),
-            _positives(d, "test_query"),
-            sensors,
-            prepared or "[dim]-[/]",
-        )
-    console.print(table)
+        table.add_column("what", style="dim")
+        table.add_column("value")
+        table.add_row("database", str(f["database"]))
+        table.add_row("train / val / test queries",
+                      f"{f['train_query']} / {f['val_query']} / {f['test_query']}")
+        table.add_row("skipped", str(d["skipped"]["count"]))
+        for role, name in (("train_query", "positives, train queries"),
+                           ("test_query", "positives, test queries")):
+            table.add_row(f"{name} (min / median)", _positives(d, role))
+        for sensor, info in d["sensors"].items():
+            used = f" -> {', '.join(info['used_by'])}" if info["used_by"] else " (unused)"
+            table.add_row(f"sensor {sensor}", f"{info['kind']}{used}")
+        for sensor, frac in d["prepared"].items():
+            table.add_row(f"prepared {sensor}", f"{frac:.0%}")
+        console.print(table)
     for d in report["datasets"]:
         for reason, count in d["skipped"]["reasons"].items():
             console.print(f"[bold]{d['label']}[/]: skipped {count} x {reason}", highlight=False)
