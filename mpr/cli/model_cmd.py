@@ -8,7 +8,6 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from ..summary import summarize
 from .apps import model_app
 from .common import RECIPE_ARG, SET_OPT, console, load_checked_recipe, reports_errors
 
@@ -29,6 +28,8 @@ def summary(
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
 ) -> None:
     """Parameters, output shape and multiply-accumulates (MACs) of every component."""
+    from ..summary import summarize
+
     resolved = load_checked_recipe(recipe, overrides)
     result = summarize(resolved.data)
     if as_json:
