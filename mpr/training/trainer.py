@@ -464,7 +464,9 @@ def summary_line(record: Mapping[str, float], epochs: int) -> str:
 def _open_tracker(recipe: Mapping[str, Any], run_id: str | None) -> Any:
     from ..tracking import Tracker
 
-    return Tracker(recipe, run_id=run_id)
+    # A new run is named after its recipe and start time; a resumed run keeps its name.
+    name = None if run_id else f"train-{recipe.get('name', 'mpr')}-{time.strftime('%Y%m%d-%H%M%S')}"
+    return Tracker(recipe, run_id=run_id, run_name=name)
 
 
 def train(
