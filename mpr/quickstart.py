@@ -21,9 +21,6 @@ from .validate import check_recipe
 DEFAULT_RECIPE = Path("recipes/quickstart/fusion.yaml")
 DEFAULT_WEATHER = ("fog:preset=mulran", "fog:visibility=50")
 QUICKSTART_MARKER = "simworld.json"
-TABLE_METRICS: tuple[tuple[str, str], ...] = (
-    ("ar1", "AR@1"), ("ar5", "AR@5"), ("ar10", "AR@10"), ("max_f1", "max F1"),
-)
 
 Log = Callable[[str], None]
 ContextFactory = Callable[[], contextlib.AbstractContextManager[Any]]

@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
+from ..quickstart import DEFAULT_RECIPE, DEFAULT_WEATHER
 from .apps import app
 from .common import SET_OPT, console, reports_errors
 
@@ -16,14 +17,14 @@ from .common import SET_OPT, console, reports_errors
 @reports_errors
 def quickstart(
     recipe: Path = typer.Option(
-        Path("recipes/quickstart/fusion.yaml"), "--recipe", help="The quickstart recipe."
+        DEFAULT_RECIPE, "--recipe", help="The quickstart recipe."
     ),
     variants: list[Path] = typer.Option(
         [], "--variant", help="Also train and evaluate these recipes (e.g. the LiDAR-only one)."
     ),
     overrides: list[str] = SET_OPT,
     weather: list[str] = typer.Option(
-        ["fog:preset=mulran", "fog:visibility=50"], "--weather",
+        list(DEFAULT_WEATHER), "--weather",
         help="Weather rows on the queries, NAME:key=value (repeatable).",
     ),
     seed: int = typer.Option(0, "--seed", help="Seed of the synthetic world (if synthesized)."),
@@ -31,6 +32,7 @@ def quickstart(
 ) -> None:
     """Synthesize the quickstart town if absent, train the quickstart model on the CPU,
     evaluate it untrained and trained on clear and foggy queries, and log it all to MLflow."""
+    from ..evaluation.report import COLUMNS, format_value
     from ..quickstart import run_quickstart
     from .data_cmd import run_prepare
     from .eval_cmd import progress_bars
@@ -52,17 +54,12 @@ def quickstart(
     table = Table(title="quickstart: place recognition in the synthetic town")
     table.add_column("model", style="bold")
     table.add_column("queries")
-    metrics = (("ar1", "AR@1"), ("ar5", "AR@5"), ("ar10", "AR@10"), ("max_f1", "max F1"))
-    for _, title in metrics:
+    for _, title in COLUMNS:
         table.add_column(title, justify="right")
     for row in result.rows:
         for i, condition in enumerate(result.conditions):
             values = row.conditions.get(condition, {})
-            cells = [
-                "-" if values.get(k) is None
-                else (f"{values[k]:.4f}" if k == "max_f1" else f"{values[k]:.2f}")
-                for k, _ in metrics
-            ]
+            cells = [format_value(k, values.get(k)) for k, _ in COLUMNS]
             table.add_row(row.label if i == 0 else "", condition, *cells,
                           end_section=i == len(result.conditions) - 1)
     console.print(table)
