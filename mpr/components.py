@@ -155,6 +155,10 @@ class Synthesizer(abc.ABC):
     ) -> Path:
         """Write the dataset under ``out`` and return its root."""
 
+    def is_complete(self, out: Path) -> bool:
+        """Does ``out`` already hold a finished dataset of this synthesizer? (Default: no.)"""
+        return False
+
 
 class Converter(abc.ABC):
     """Turns a foreign checkpoint into an mpr checkpoint."""

@@ -20,7 +20,6 @@ from .validate import check_recipe
 
 DEFAULT_RECIPE = Path("recipes/quickstart/fusion.yaml")
 DEFAULT_WEATHER = ("fog:preset=mulran", "fog:visibility=50")
-QUICKSTART_MARKER = "simworld.json"
 
 Log = Callable[[str], None]
 ContextFactory = Callable[[], contextlib.AbstractContextManager[Any]]
@@ -68,8 +67,6 @@ def ensure_dataset(
     progress: Callable[[int, int], None] | None = None,
 ) -> bool:
     """Synthesize the dataset under ``root`` unless it is already complete; True if written."""
-    if (root / QUICKSTART_MARKER).exists():
-        return False
     from .plugins import get_registries
 
     registry = get_registries().synthesizers
@@ -78,7 +75,10 @@ def ensure_dataset(
             f"no synthesizer '{synthesizer}' is installed (valid: {registry.list() or 'none'}); "
             f"the quickstart needs one to create {root}"
         )
-    registry.build({"name": synthesizer}).generate(root, preset, seed, fmt, progress)
+    synth = registry.build({"name": synthesizer})
+    if synth.is_complete(root):
+        return False
+    synth.generate(root, preset, seed, fmt, progress)
     return True
 
 

@@ -60,6 +60,10 @@ class SimWorldSynthesizer(Synthesizer):
             raise MprError(f"simworld: workers must be >= 1, got {workers}")
         self.workers = int(workers)
 
+    def is_complete(self, out: Path) -> bool:
+        """The session list is written last: its presence marks a finished dataset."""
+        return (Path(out) / "simworld.json").is_file()
+
     def generate(
         self,
         out: Path,
