@@ -95,8 +95,12 @@ class Session:
 
     def describe(self) -> dict[str, Any]:
         """What a database keeps about the session it was built from."""
-        return {"split": self.split, "part": self.role, "frames": len(self.frames),
-                "dataset": dict(self.pipeline.dataset_config)}
+        return {
+            "split": self.split,
+            "part": self.role,
+            "frames": len(self.frames),
+            "dataset": dict(self.pipeline.dataset_config),
+        }
 
 
 def open_session(
@@ -147,8 +151,13 @@ def describe_session(
                 progress(offset + done, total)
 
         desc = compute_descriptors(
-            model.network, session.pipeline, [f.id for f in frames], batch_size,
-            model.device, model.precision, progress=tick,
+            model.network,
+            session.pipeline,
+            [f.id for f in frames],
+            batch_size,
+            model.device,
+            model.precision,
+            progress=tick,
         )
         yield frames, desc
 
@@ -156,16 +165,22 @@ def describe_session(
 def build_database(
     model: PlaceModel,
     session: Session,
-    index: str = "flat",
+    index: str | None = None,
     batch_size: int = 32,
     chunk: int = DEFAULT_CHUNK,
     progress: Progress | None = None,
 ) -> PlaceDatabase:
-    """A database of every frame of ``session`` (ids, poses and stamps from the split)."""
+    """A database of every frame of ``session`` (ids, poses and stamps from the split),
+    searched by ``faiss_<index>``, or without ``index`` by the retriever ``mpr eval`` uses
+    for the model's recipe."""
     db = PlaceDatabase(model, index=index)
     for frames, desc in describe_session(model, session, batch_size, chunk, progress):
-        db.add(desc, pose=[(f.x, f.y, f.yaw) for f in frames],
-               stamp=[float(f.timestamp) for f in frames], id=[f.id for f in frames])
+        db.add(
+            desc,
+            pose=[(f.x, f.y, f.yaw) for f in frames],
+            stamp=[float(f.timestamp) for f in frames],
+            id=[f.id for f in frames],
+        )
     db.session = session.describe()
     return db
 
@@ -242,9 +257,15 @@ class QueryReport:
             "threshold": {"distance": self.threshold, "source": self.threshold_source},
             "metrics": self.metrics(),
             "loops": [
-                {"id": r.id, "match": r.top.id, "distance": r.top.distance,
-                 "score": r.top.score, "correct": r.correct}
-                for r in self.loops if r.top is not None
+                {
+                    "id": r.id,
+                    "match": r.top.id,
+                    "distance": r.top.distance,
+                    "score": r.top.score,
+                    "correct": r.correct,
+                }
+                for r in self.loops
+                if r.top is not None
             ],
             "queries": [r.as_dict() for r in self.results],
         }
@@ -266,16 +287,20 @@ def revisits(
     if not posed or not len(xy):
         return np.zeros(len(xy), dtype=bool)
     db_xy = np.array([db._entries.poses[i][:2] for i in posed])  # type: ignore[index]
-    db_t = np.array([np.inf if db._entries.stamps[i] is None else db._entries.stamps[i]
-                     for i in posed])
+    db_t = np.array(
+        [np.inf if db._entries.stamps[i] is None else db._entries.stamps[i] for i in posed]
+    )
     near = cKDTree(db_xy).query_ball_point(xy, radius)
     if stamps is None or exclude_recent_s <= 0:
         return np.array([len(n) > 0 for n in near], dtype=bool)
     limits = np.asarray(stamps, dtype=np.float64) - exclude_recent_s
-    return np.array([
-        bool(len(n)) and bool(np.any(~np.isfinite(db_t[n]) | (db_t[n] <= lim)))
-        for n, lim in zip(near, limits, strict=True)
-    ], dtype=bool)
+    return np.array(
+        [
+            bool(len(n)) and bool(np.any(~np.isfinite(db_t[n]) | (db_t[n] <= lim)))
+            for n, lim in zip(near, limits, strict=True)
+        ],
+        dtype=bool,
+    )
 
 
 def query_session(
@@ -294,7 +319,10 @@ def query_session(
     radius = float(model.spec.data.settings.test_radius if radius is None else radius)
     threshold = db.threshold
     report = QueryReport(
-        session.name, radius, float(exclude_recent_s), db.match_threshold,
+        session.name,
+        radius,
+        float(exclude_recent_s),
+        db.match_threshold,
         threshold.source if isinstance(threshold, Threshold) else "score 0.5 (not calibrated)",
     )
     for frames, desc in describe_session(model, session, batch_size, chunk, progress):
@@ -304,11 +332,21 @@ def query_session(
         seen = revisits(db, xy, stamps, radius, exclude_recent_s)
         for f, matches, rev, p in zip(frames, found, seen, xy, strict=True):
             top = matches[0] if matches else None
-            ok = top is not None and top.pose is not None and bool(
-                np.hypot(top.pose[0] - p[0], top.pose[1] - p[1]) <= radius)
-            report.results.append(QueryResult(
-                f.id, float(f.timestamp), (float(p[0]), float(p[1])), matches, bool(rev), ok,
-            ))
+            ok = (
+                top is not None
+                and top.pose is not None
+                and bool(np.hypot(top.pose[0] - p[0], top.pose[1] - p[1]) <= radius)
+            )
+            report.results.append(
+                QueryResult(
+                    f.id,
+                    float(f.timestamp),
+                    (float(p[0]), float(p[1])),
+                    matches,
+                    bool(rev),
+                    ok,
+                )
+            )
     return report
 
 
@@ -327,5 +365,11 @@ def calibrate_on_session(
     radius = float(model.spec.data.settings.test_radius if radius is None else radius)
     parts = list(describe_session(model, session, batch_size, chunk, progress))
     desc = np.concatenate([d for _, d in parts]) if parts else np.zeros((0, db.dim or 0))
-    return db.calibrate(desc, session.positions, radius, stamps=session.stamps,
-                        exclude_recent_s=exclude_recent_s, source=session.name)
+    return db.calibrate(
+        desc,
+        session.positions,
+        radius,
+        stamps=session.stamps,
+        exclude_recent_s=exclude_recent_s,
+        source=session.name,
+    )

@@ -4,12 +4,20 @@ for the places a new scan revisits ("have I been here, where, how sure").
 On disk a database is a folder (by convention named ``*.mprdb``) holding plain files, loadable
 without pickle:
 
-- ``meta.json``: format version, descriptor size, index kind, score calibration, match
-  threshold (when chosen on validation queries), the model's recipe name and source (if known),
-  the session it was built from (if known) and one record per entry: ``id``, ``stamp`` (s),
-  ``pose`` [x, y, yaw];
+- ``meta.json``: format version, descriptor size, index kind, retriever, score calibration,
+  match threshold (when chosen on validation queries), the model's recipe name and source (if
+  known), the session it was built from (if known) and one record per entry: ``id``,
+  ``stamp`` (s), ``pose`` [x, y, yaw];
 - ``descriptors.npy``: N x D float32, row ``i`` is entry ``i`` of ``meta.json``;
-- ``index.faiss``: the FAISS index (rebuilt from the descriptors when absent).
+- ``index.faiss``: the FAISS index of a ``faiss_flat`` / ``faiss_hnsw`` database (rebuilt
+  from the descriptors when absent).
+
+The search is a retriever of the registry, chosen as ``mpr eval`` chooses it
+(:func:`mpr.retrievers.chosen_retriever`: the recipe's ``eval.retriever``, else
+``faiss_<eval.index>``), so a database of a Scan Context or RaPlace model ranks its entries as
+the evaluation does. FAISS flat and HNSW keep an incremental index; any other retriever
+searches the stored descriptors. ``meta.json`` records the retriever (``retriever``: its
+config); a database written before that field existed is searched with ``faiss_<index>``.
 """
 
 from __future__ import annotations
@@ -29,12 +37,15 @@ import numpy as np
 
 from .errors import MprError
 from .frames import Frame
+from .retrievers import build_retriever, chosen_retriever, retriever_config
 
 FORMAT_VERSION = 1
 INDEX_KINDS: tuple[str, ...] = ("flat", "hnsw")
 META_FILE = "meta.json"
 DESCRIPTORS_FILE = "descriptors.npy"
 INDEX_FILE = "index.faiss"
+#: Retrievers searched through the database's own incremental FAISS index: name -> index kind.
+FAISS_INDEXES: dict[str, str] = {"faiss_flat": "flat", "faiss_hnsw": "hnsw"}
 
 
 class PlaceDatabaseError(MprError):
@@ -49,7 +60,9 @@ class Match:
     index: int
     pose: tuple[float, float, float] | None
     stamp: float | None
-    distance: float  # squared L2 between L2-normalised descriptors (0 = identical, 4 = opposite)
+    # the retriever's distance: for FAISS squared L2 between L2-normalised descriptors (0 =
+    # identical, 4 = opposite); Scan Context / RaPlace: their own (0 = identical)
+    distance: float
     score: float  # calibrated probability that the match is the same place, in [0, 1]
     accepted: bool = False  # distance below the database's match threshold
 
@@ -88,7 +101,10 @@ class ScoreCalibration:
 
     @classmethod
     def fit(
-        cls, distances: np.ndarray, same_place: np.ndarray, steps: int = 100,
+        cls,
+        distances: np.ndarray,
+        same_place: np.ndarray,
+        steps: int = 100,
         ridge: float = 1.0,
     ) -> ScoreCalibration:
         """Logistic regression of ``same_place`` on ``distance``.
@@ -183,24 +199,64 @@ def _new_index(kind: str, dim: int) -> Any:
     raise PlaceDatabaseError(f"unknown index '{kind}'; valid: {', '.join(INDEX_KINDS)}")
 
 
-class PlaceDatabase:
-    """Descriptors with ids, poses and stamps in a FAISS index (``flat``: exact, or ``hnsw``).
+def _retriever_choice(
+    model: Any, index: str | None, retriever: Mapping[str, Any] | str | None
+) -> dict[str, Any]:
+    """The retriever config of a new database: ``retriever``, else ``faiss_<index>``, else the
+    model's recipe's (as ``mpr eval`` chooses it), else ``faiss_flat``."""
+    if index is not None and index not in INDEX_KINDS:
+        raise PlaceDatabaseError(f"unknown index '{index}'; valid: {', '.join(INDEX_KINDS)}")
+    if retriever is not None:
+        config = {"name": retriever} if isinstance(retriever, str) else dict(retriever)
+        if "name" not in config:
+            raise PlaceDatabaseError(f"retriever {config!r}: a retriever config needs a 'name'")
+        if index is not None and FAISS_INDEXES.get(str(config["name"])) != index:
+            raise PlaceDatabaseError(
+                f"index '{index}' and retriever '{config['name']}' disagree: give one of them"
+            )
+        return config
+    if index is not None:
+        return retriever_config(index)
+    spec = getattr(model, "spec", None)
+    if spec is not None:
+        return chosen_retriever(spec.eval)
+    return retriever_config("flat")
 
-    ``model`` (optional) is kept so ``add_frames``-style helpers can describe raw data; the
-    database itself only needs descriptors.
+
+class PlaceDatabase:
+    """Descriptors with ids, poses and stamps, searched by a retriever of the registry.
+
+    The retriever is ``retriever`` (a config such as ``{"name": "scan_context", "rings": 20}``
+    or a name), else ``faiss_<index>`` (``flat``: exact, or ``hnsw``), else the one ``mpr
+    eval`` uses for ``model``'s recipe, else ``faiss_flat``. ``registries`` build it (default:
+    the model's, else the installed plugins'). ``model`` (optional) is kept so frames can be
+    described; the database itself only needs descriptors.
     """
 
     def __init__(
         self,
         model: Any = None,
-        index: str = "flat",
+        index: str | None = None,
         dim: int | None = None,
         calibration: ScoreCalibration | None = None,
+        retriever: Mapping[str, Any] | str | None = None,
+        registries: Any = None,
     ) -> None:
-        if index not in INDEX_KINDS:
-            raise PlaceDatabaseError(f"unknown index '{index}'; valid: {', '.join(INDEX_KINDS)}")
+        self.retriever_config = _retriever_choice(model, index, retriever)
+        name = str(self.retriever_config["name"])
+        #: ``flat`` / ``hnsw`` for the database's own FAISS index, else the retriever's name
+        self.index_kind = FAISS_INDEXES.get(name, name)
+        self._retriever: Any = None  # searches the stored descriptors (not a FAISS index)
+        if name not in FAISS_INDEXES:
+            if registries is None:
+                spec = getattr(model, "spec", None)
+                registries = spec.registries if spec is not None else None
+            if registries is None:
+                from .plugins import get_registries
+
+                registries = get_registries()
+            self._retriever = build_retriever(registries, self.retriever_config, "retriever")
         self.model = model
-        self.index_kind = index
         self.dim = dim or getattr(model, "descriptor_dim", None)
         self.calibration = calibration or ScoreCalibration()
         self.threshold: Threshold | None = None
@@ -237,7 +293,8 @@ class PlaceDatabase:
         by the database's model."""
         single = isinstance(data, (Frame, Mapping))
         many = (
-            isinstance(data, (list, tuple)) and len(data) > 0
+            isinstance(data, (list, tuple))
+            and len(data) > 0
             and isinstance(data[0], (Frame, Mapping))
         )
         if not single and not many:
@@ -276,9 +333,10 @@ class PlaceDatabase:
         ids = self._ids(id, n)
         stamps = self._per_row("stamp", stamp, n)
         poses = self._per_row("pose", pose, n, pose=True)
-        if self._index is None:
-            self._index = _new_index(self.index_kind, self.dim)
-        self._index.add(rows)
+        if self._retriever is None:
+            if self._index is None:
+                self._index = _new_index(self.index_kind, self.dim)
+            self._index.add(rows)
         self._blocks.append(rows.copy())
         start = len(self)
         self._entries.ids.extend(ids)
@@ -331,8 +389,9 @@ class PlaceDatabase:
         """
         rows, frames = self._describe(descriptor)
         if len(rows) != 1:
-            raise PlaceDatabaseError(f"query takes one descriptor, got {len(rows)}: use "
-                                     "query_batch")
+            raise PlaceDatabaseError(
+                f"query takes one descriptor, got {len(rows)}: use query_batch"
+            )
         if stamp is None and frames:
             stamp = frames[0].timestamp
         return self.query_batch(rows, k, None if stamp is None else [stamp], exclude_recent_s)[0]
@@ -370,7 +429,7 @@ class PlaceDatabase:
         todo = np.flatnonzero(need > 0)
         found_k = want
         while len(todo):
-            dist, idx = self._index.search(rows[todo], found_k)
+            dist, idx = self._search(rows[todo], found_k)
             short: list[int] = []
             for j, qi in enumerate(todo):
                 keep = idx[j] >= 0
@@ -386,10 +445,24 @@ class PlaceDatabase:
             found_k = min(n, found_k * 4)
         return results
 
+    def _search(self, rows: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(distances, indices) of the ``k`` nearest entries of each row, nearest first."""
+        if self._retriever is None:
+            return self._index.search(rows, k)
+        found = self._retriever.search(self.descriptors, rows, k)
+        return found.distances, found.indices
+
     def _match(self, i: int, distance: float) -> Match:
         e = self._entries
-        return Match(e.ids[i], i, e.poses[i], e.stamps[i], distance,
-                     float(self.calibration.score(distance)), distance < self.match_threshold)
+        return Match(
+            e.ids[i],
+            i,
+            e.poses[i],
+            e.stamps[i],
+            distance,
+            float(self.calibration.score(distance)),
+            distance < self.match_threshold,
+        )
 
     def calibrate(
         self,
@@ -459,6 +532,7 @@ class PlaceDatabase:
                 "version": FORMAT_VERSION,
                 "dim": self.dim,
                 "index": self.index_kind,
+                "retriever": self.retriever_config,
                 "recipe": self.recipe_name,
                 "model": self.model_source,
                 "session": self.session,
@@ -466,8 +540,9 @@ class PlaceDatabase:
                 "threshold": self.threshold.as_dict() if self.threshold else None,
                 "entries": [
                     {"id": i, "stamp": s, "pose": list(p) if p is not None else None}
-                    for i, s, p in zip(self._entries.ids, self._entries.stamps,
-                                       self._entries.poses, strict=True)
+                    for i, s, p in zip(
+                        self._entries.ids, self._entries.stamps, self._entries.poses, strict=True
+                    )
                 ],
             }
             (tmp / META_FILE).write_text(json.dumps(meta, indent=1) + "\n")
@@ -512,8 +587,27 @@ class PlaceDatabase:
                 f"{folder}: {len(entries)} entries in {META_FILE} but descriptors of shape "
                 f"{descriptors.shape}"
             )
-        db = cls(model=model, index=meta.get("index", "flat"), dim=meta.get("dim"),
-                 calibration=ScoreCalibration(**meta.get("calibration", {})))
+        retriever = meta.get("retriever")
+        if retriever is None:  # written before databases recorded their retriever
+            index = meta.get("index", "flat")
+            if index not in INDEX_KINDS:
+                raise PlaceDatabaseError(
+                    f"{meta_path}: unknown index {index!r}; valid: {', '.join(INDEX_KINDS)}"
+                )
+            retriever = retriever_config(index)
+        if not isinstance(retriever, Mapping) or "name" not in retriever:
+            raise PlaceDatabaseError(
+                f"{meta_path}: 'retriever' must be a config with a 'name', got {retriever!r}"
+            )
+        try:
+            db = cls(
+                model=model,
+                dim=meta.get("dim"),
+                retriever=retriever,
+                calibration=ScoreCalibration(**meta.get("calibration", {})),
+            )
+        except MprError as exc:
+            raise PlaceDatabaseError(f"{meta_path}: {exc}") from None
         db.recipe_name = meta.get("recipe")
         db.model_source = meta.get("model")
         db.session = meta.get("session")
@@ -523,9 +617,10 @@ class PlaceDatabase:
             except TypeError as exc:
                 raise PlaceDatabaseError(f"{meta_path}: bad 'threshold' entry ({exc})") from None
         index_path = folder / INDEX_FILE
-        if len(entries):
+        if len(entries) and db._retriever is None:
             db._index = (
-                faiss.read_index(str(index_path)) if index_path.is_file()
+                faiss.read_index(str(index_path))
+                if index_path.is_file()
                 else _new_index(db.index_kind, int(descriptors.shape[1]))
             )
             if not index_path.is_file():
@@ -535,6 +630,7 @@ class PlaceDatabase:
                     f"{index_path}: index holds {db._index.ntotal} entries, {META_FILE} "
                     f"{len(entries)}"
                 )
+        if len(entries):
             db._blocks = [np.ascontiguousarray(descriptors, dtype=np.float32)]
         for e in entries:
             db._entries.ids.append(str(e["id"]))
@@ -550,6 +646,7 @@ class PlaceDatabase:
             "entries": len(self),
             "dim": self.dim,
             "index": self.index_kind,
+            "retriever": self.retriever_config,
             "recipe": self.recipe_name,
             "model": self.model_source,
             "session": self.session,

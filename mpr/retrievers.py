@@ -7,7 +7,8 @@ search of their own (Scan Context's two stages, RaPlace's shift correlation) reg
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,6 +17,7 @@ from .registry import Registries
 
 if TYPE_CHECKING:  # pragma: no cover
     from .evaluation.retrieval import Neighbours
+    from .settings import EvalSettings
 
 
 class FaissRetriever:
@@ -84,3 +86,27 @@ def register_core_retrievers(registries: Registries) -> None:
 def retriever_config(index: str) -> dict[str, str]:
     """The retriever ``eval.index`` stands for when ``eval.retriever`` is not set."""
     return {"name": f"faiss_{index}"}
+
+
+def chosen_retriever(settings: EvalSettings) -> dict[str, Any]:
+    """The retriever config a recipe's ``eval`` section chooses: ``eval.retriever``, else
+    the FAISS retriever of ``eval.index``. ``mpr eval`` and ``PlaceDatabase`` both use it."""
+    if settings.retriever is not None:
+        return dict(_plain(settings.retriever))
+    return retriever_config(settings.index)
+
+
+def build_retriever(
+    registries: Registries, config: Mapping[str, Any], path: str = "eval.retriever"
+) -> Any:
+    """The retriever of ``config`` from the registries (``path`` is named in errors)."""
+    return registries.retrievers.build(config, path=path)
+
+
+def _plain(value: Any) -> Any:
+    """A config as plain dicts and lists (JSON-writable)."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value

@@ -21,8 +21,9 @@ from .common import SET_OPT, console, err_console, reports_errors, write_json
 from .eval_cmd import progress_bars
 
 SPLIT_OPT = typer.Option(
-    None, "--split", help="Dataset of the recipe: a data.test label, or train (default: the "
-    "first data.test label)."
+    None,
+    "--split",
+    help="Dataset of the recipe: a data.test label, or train (default: the first data.test label).",
 )
 DEVICE_OPT = typer.Option(None, "--device", help="auto | cpu | cuda[:N] (default: the recipe's).")
 PRECISION_OPT = typer.Option(None, "--precision", help="fp32 | bf16 | auto.")
@@ -38,12 +39,18 @@ def _session_arg(text: str) -> tuple[str | None, str]:
     return (label or None), (part or "database")
 
 
-def _load_model(source: str, overrides: list[str], device: str | None, precision: str | None,
-                tracking_uri: str | None) -> Any:
+def _load_model(
+    source: str,
+    overrides: list[str],
+    device: str | None,
+    precision: str | None,
+    tracking_uri: str | None,
+) -> Any:
     from ..api import load
 
-    return load(source, overrides=overrides, device=device, precision=precision,
-                tracking_uri=tracking_uri)
+    return load(
+        source, overrides=overrides, device=device, precision=precision, tracking_uri=tracking_uri
+    )
 
 
 def _stored_source(source: str) -> str:
@@ -56,26 +63,37 @@ def _stored_source(source: str) -> str:
 @reports_errors
 def build(
     source: str = typer.Argument(
-        ..., metavar="MODEL",
-        help="Checkpoint, run folder, recipe (file or name) or MLflow model URI (runs:/ID/model)."
+        ...,
+        metavar="MODEL",
+        help="Checkpoint, run folder, recipe (file or name) or MLflow model URI (runs:/ID/model).",
     ),
     split: str | None = SPLIT_OPT,
     part: str = typer.Option("database", "--part", help="Split role to index."),
     output: Path = typer.Option(Path("map.mprdb"), "--output", "-o", help="Database folder."),
-    index: str = typer.Option("flat", "--index", help="flat (exact) | hnsw (approximate)."),
+    index: str | None = typer.Option(
+        None,
+        "--index",
+        help="flat (exact) | hnsw (approximate) FAISS search (default: the "
+        "recipe's eval.retriever, as mpr eval searches).",
+    ),
     calibrate: str | None = typer.Option(
-        None, "--calibrate", metavar="SPLIT:PART",
+        None,
+        "--calibrate",
+        metavar="SPLIT:PART",
         help="Validation frames to choose the match threshold on (max F1) and fit the score.",
     ),
     calibrate_map: str | None = typer.Option(
-        None, "--calibrate-map", metavar="SPLIT:PART",
+        None,
+        "--calibrate-map",
+        metavar="SPLIT:PART",
         help="Match the validation frames against a database of this session instead of the "
         "one built (e.g. the validation drive itself, for loop closure).",
     ),
     exclude_recent: float = typer.Option(0.0, "--exclude-recent", help=EXCLUDE_HELP),
     radius: float | None = typer.Option(
-        None, "--radius", help="A match is right within this distance (m; default "
-        "data.test_radius)."
+        None,
+        "--radius",
+        help="A match is right within this distance (m; default data.test_radius).",
     ),
     overrides: list[str] = SET_OPT,
     batch_size: int = BATCH_OPT,
@@ -99,10 +117,19 @@ def build(
             against = db
             if calibrate_map is not None:
                 ref = open_session(model.spec, *_session_arg(calibrate_map))
-                against = build_database(model, ref, index, batch_size, chunk,
-                                         bars(f"{ref.name}") if bars else None)  # type: ignore[operator]
-            calibrate_on_session(against, model, val, radius, exclude_recent, batch_size, chunk,
-                                 bars(f"{val.name} (validation)") if bars else None)  # type: ignore[operator]
+                against = build_database(
+                    model, ref, index, batch_size, chunk, bars(f"{ref.name}") if bars else None
+                )  # type: ignore[operator]
+            calibrate_on_session(
+                against,
+                model,
+                val,
+                radius,
+                exclude_recent,
+                batch_size,
+                chunk,
+                bars(f"{val.name} (validation)") if bars else None,
+            )  # type: ignore[operator]
             db.calibration, db.threshold = against.calibration, against.threshold
     db.model_source = _stored_source(source)
     assert db.session is not None
@@ -111,18 +138,25 @@ def build(
     if as_json:
         write_json({"path": str(out), **db.info()})
         return
-    console.print(f"wrote {escape(str(out))}: {len(db)} entries of {db.dim} dimensions "
-                  f"from {escape(session.name)}", highlight=False)
+    console.print(
+        f"wrote {escape(str(out))}: {len(db)} entries of {db.dim} dimensions "
+        f"from {escape(session.name)}",
+        highlight=False,
+    )
     if db.threshold is not None:
         t = db.threshold
         console.print(
             f"match threshold: distance < {t.distance:.4g} (max F1 {_fmt(t.f1)}, precision "
             f"{_fmt(t.precision)}, recall {_fmt(t.recall)} on {t.queries} queries of "
-            f"{escape(t.source)})", highlight=False,
+            f"{escape(t.source)})",
+            highlight=False,
         )
     if not model.trained and any(True for _ in model.network.parameters()):
-        err_console.print(f"[yellow]note:[/] {escape(source)} is a recipe: its initial "
-                          "(untrained) model was used", highlight=False)
+        err_console.print(
+            f"[yellow]note:[/] {escape(source)} is a recipe: its initial "
+            "(untrained) model was used",
+            highlight=False,
+        )
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:
@@ -136,20 +170,24 @@ def query(
     split: str | None = SPLIT_OPT,
     part: str = typer.Option("test_query", "--part", help="Split role to query with."),
     model_source: str | None = typer.Option(
-        None, "--model", help="The model to describe the queries (default: the one that built "
-        "the database)."
+        None,
+        "--model",
+        help="The model to describe the queries (default: the one that built the database).",
     ),
     k: int = typer.Option(5, "-k", help="Matches per query."),
     exclude_recent: float | None = typer.Option(
         None, "--exclude-recent", help=EXCLUDE_HELP + " Default: the database's."
     ),
     threshold: float | None = typer.Option(
-        None, "--threshold", help="Accept matches closer than this squared distance (default: "
-        "the database's validation threshold)."
+        None,
+        "--threshold",
+        help="Accept matches closer than this squared distance (default: "
+        "the database's validation threshold).",
     ),
     radius: float | None = typer.Option(
-        None, "--radius", help="A match is right within this distance (m; default "
-        "data.test_radius)."
+        None,
+        "--radius",
+        help="A match is right within this distance (m; default data.test_radius).",
     ),
     loops_only: bool = typer.Option(False, "--loops-only", help="List only accepted matches."),
     overrides: list[str] = SET_OPT,
@@ -170,19 +208,32 @@ def query(
     source = model_source or db.model_source
     if not source:
         raise MprError(f"{database}: the database does not name its model; give --model")
-    model = _load_model(source, [*stored.get("overrides", []), *overrides], device, precision,
-                        tracking_uri)
+    model = _load_model(
+        source, [*stored.get("overrides", []), *overrides], device, precision, tracking_uri
+    )
     if db.dim != model.descriptor_dim:
-        raise MprError(f"{database}: entries have {db.dim} dimensions but {source} gives "
-                       f"{model.descriptor_dim}; query with the model that built it (--model)")
+        raise MprError(
+            f"{database}: entries have {db.dim} dimensions but {source} gives "
+            f"{model.descriptor_dim}; query with the model that built it (--model)"
+        )
     if threshold is not None:
         db.threshold = Threshold(threshold, source="--threshold")
-    window = float(stored.get("exclude_recent_s", 0.0) if exclude_recent is None
-                   else exclude_recent)
+    window = float(
+        stored.get("exclude_recent_s", 0.0) if exclude_recent is None else exclude_recent
+    )
     session = open_session(model.spec, split, part)
     with progress_bars(quiet or as_json) as bars:
-        report = query_session(db, model, session, k, radius, window, batch_size, chunk,
-                               bars(session.name) if bars else None)  # type: ignore[operator]
+        report = query_session(
+            db,
+            model,
+            session,
+            k,
+            radius,
+            window,
+            batch_size,
+            chunk,
+            bars(session.name) if bars else None,
+        )  # type: ignore[operator]
     if as_json:
         write_json({"database": str(database), **report.as_dict()})
         return
@@ -194,9 +245,12 @@ def query(
             continue
         top = r.top
         table.add_row(
-            r.id, top.id if top else "-", f"{top.distance:.4f}" if top else "-",
-            f"{top.score:.3f}" if top else "-", "yes" if r.loop else "", "yes" if r.correct
-            else "no" if top else "-",
+            r.id,
+            top.id if top else "-",
+            f"{top.distance:.4f}" if top else "-",
+            f"{top.score:.3f}" if top else "-",
+            "yes" if r.loop else "",
+            "yes" if r.correct else "no" if top else "-",
         )
     console.print(table)
     m = report.metrics()
@@ -205,7 +259,8 @@ def query(
         f"{f', exclusion window {window:g} s' if window else ''}; {m['loops']} matches "
         f"accepted (distance < {report.threshold:.4g}, {escape(report.threshold_source)}): "
         f"precision {_fmt(m['precision'])}, recall {_fmt(m['recall'])}; AR@1 "
-        f"{_fmt(m['ar1'], 1)} %", highlight=False,
+        f"{_fmt(m['ar1'], 1)} %",
+        highlight=False,
     )
 
 
@@ -234,11 +289,21 @@ def info(
         ("session", f"{session.get('split')}:{session.get('part')}" if session else "-"),
         ("time span", f"{span:.1f} s" if span is not None else "-"),
         ("exclusion window", f"{session.get('exclude_recent_s', 0.0):g} s"),
-        ("score", "1 / (1 + exp({a:.4g} d + {b:.4g})), fitted on {fitted_on} matches".format(
-            **doc["calibration"])),
-        ("match threshold", f"distance < {doc['match_threshold']:.4g}"
-         + (f" (max F1 {_fmt(doc['threshold']['f1'])} on {doc['threshold']['source']})"
-            if doc["threshold"] else " (score 0.5; not calibrated)")),
+        (
+            "score",
+            "1 / (1 + exp({a:.4g} d + {b:.4g})), fitted on {fitted_on} matches".format(
+                **doc["calibration"]
+            ),
+        ),
+        (
+            "match threshold",
+            f"distance < {doc['match_threshold']:.4g}"
+            + (
+                f" (max F1 {_fmt(doc['threshold']['f1'])} on {doc['threshold']['source']})"
+                if doc["threshold"]
+                else " (score 0.5; not calibrated)"
+            ),
+        ),
     ]
     table = Table(show_header=False, title=str(database))
     table.add_column("key", style="bold")

@@ -21,7 +21,7 @@ import numpy as np
 from ..components import ProgressCallback
 from ..errors import MprError, RecipeError
 from ..registry import Registries
-from ..retrievers import retriever_config
+from ..retrievers import build_retriever, chosen_retriever
 from ..spec import Component, RunSpec
 from ..views import ViewImages
 from .loading import load_model
@@ -125,9 +125,7 @@ def evaluate(
     name = spec.name
     tags = {"mpr.kind": "eval"} if run_id is None else {"mpr.evaluated": "true"}
     tags["mpr.eval.precision"] = ",".join(precisions)
-    tags["mpr.eval.retriever"] = str(
-        (settings.retriever or retriever_config(settings.index))["name"]
-    )
+    tags["mpr.eval.retriever"] = str(chosen_retriever(settings)["name"])
     if checkpoint is not None:
         tags["mpr.checkpoint"] = str(Path(checkpoint).resolve())
     if doc.get("run_id"):
@@ -216,9 +214,7 @@ def _evaluate_split(
 
         return distributed.gather_rows(ids, compute, f"{label} {what}")
 
-    retriever = spec.registries.retrievers.build(
-        settings.retriever or retriever_config(settings.index), path="eval.retriever"
-    )
+    retriever = build_retriever(spec.registries, chosen_retriever(settings))
     for prec in precisions:
         suffix = "" if prec == precisions[0] else f" ({prec})"
         db_desc = descriptors(pipeline, db_ids, f"database{suffix}", prec)
