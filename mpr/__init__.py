@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-from importlib import metadata
-from typing import Any
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
 
-from .hooks import hookimpl
-from .plugins import get_plugin_system, get_registries
-from .registry import Range, ScopedRegistries
+if TYPE_CHECKING:  # pragma: no cover
+    from .api import PlaceDatabase, PlaceModel, load
+    from .hooks import hookimpl
+    from .plugins import get_plugin_system, get_registries
+    from .registry import Range, ScopedRegistries
 
-try:
-    __version__ = metadata.version("mpr")
-except metadata.PackageNotFoundError:  # running from a source tree without install
-    __version__ = "0.0.0"
+    __version__: str
 
 __all__ = [
     "PlaceDatabase",
@@ -26,13 +25,35 @@ __all__ = [
     "load",
 ]
 
-#: The model API (``mpr.api``), imported on first use so ``import mpr`` stays cheap.
-_API = ("PlaceDatabase", "PlaceModel", "load")
+#: The public names and the module of each, imported on first use so ``import mpr`` stays
+#: cheap (the ``mpr`` command's launcher handles Ctrl-C only once ``mpr`` is imported).
+_LAZY = {
+    "PlaceDatabase": "api",
+    "PlaceModel": "api",
+    "load": "api",
+    "hookimpl": "hooks",
+    "get_plugin_system": "plugins",
+    "get_registries": "plugins",
+    "Range": "registry",
+    "ScopedRegistries": "registry",
+}
+
+
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("mpr")
+    except metadata.PackageNotFoundError:  # running from a source tree without install
+        return "0.0.0"
 
 
 def __getattr__(name: str) -> Any:
-    if name in _API:
-        from . import api
-
-        return getattr(api, name)
-    raise AttributeError(f"module 'mpr' has no attribute '{name}'")
+    if name == "__version__":
+        value: Any = _version()
+    elif name in _LAZY:
+        value = getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    else:
+        raise AttributeError(f"module 'mpr' has no attribute '{name}'")
+    globals()[name] = value
+    return value

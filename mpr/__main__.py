@@ -1,5 +1,5 @@
 """``python -m mpr``: the same as the ``mpr`` command."""
 
-from mpr.cli import main
+from mpr.launcher import main
 
 main()

@@ -20,6 +20,9 @@ from typing import Any
 #: The signals that stop a run.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
+#: The one line the command line prints on stderr when Ctrl-C stops it.
+INTERRUPTED = "interrupted"
+
 
 class Terminated(KeyboardInterrupt):
     """Raised in the main thread when the process receives SIGTERM during a tracked run."""

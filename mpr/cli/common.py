@@ -22,6 +22,7 @@ from rich.markup import escape
 
 from ..console import OutputConsole
 from ..errors import MprError, RecipeError
+from ..signals import INTERRUPTED
 
 if TYPE_CHECKING:  # pragma: no cover
     from rich.progress import ProgressColumn
@@ -36,7 +37,8 @@ F = TypeVar("F", bound=Callable[..., Any])
 SET_HELP = "Override a recipe key: --set a.b.c=value (value parsed as YAML). Repeatable."
 
 RECIPE_ARG = typer.Argument(
-    ..., metavar="RECIPE",
+    ...,
+    metavar="RECIPE",
     help="A recipe YAML file, or the name of a bundled or plugin recipe such as "
     "lrfusionpr/base (`mpr recipe list` shows them).",
 )
@@ -132,7 +134,7 @@ def reports_errors(func: F) -> F:
             err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
             raise typer.Exit(1) from None
         except KeyboardInterrupt:
-            err_console.print("[bold red]interrupted[/]")
+            err_console.print(f"[bold red]{INTERRUPTED}[/]")
             sys.exit(130)
         except BrokenPipeError:
             raise  # click exits 1 quietly (``mpr ... | head``)
