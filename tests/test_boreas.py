@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import math
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -369,14 +370,9 @@ DAMAGES = list(png_damage.CORRUPTIONS)
 @pytest.mark.parametrize("damage", DAMAGES)
 def test_corrupt_radar_png_content_named_at_load(root: Path, damage: str) -> None:
     path = root / DB / "radar" / f"{T_DB}.png"
-    path.write_bytes(png_damage.CORRUPTIONS[damage](path.read_bytes()))
-    with pytest.raises(DatasetError, match="unreadable PNG") as err:
-        Boreas(root=str(root)).load(f"{DB}/{T_DB}")
-    assert str(path) in str(err.value)
-    ds = Boreas(root=str(root), on_error="skip")
-    with pytest.raises(DatasetError):
-        ds.load(f"{DB}/{T_DB}")
-    assert [s.item for s in ds.skipped] == [str(path)]
+    png_damage.assert_damage_named_at_load(
+        partial(Boreas, root=str(root)), f"{DB}/{T_DB}", path, damage, "unreadable PNG"
+    )
 
 
 def test_sixteen_bit_radar_png_named(root: Path) -> None:

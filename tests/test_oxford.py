@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import math
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -405,14 +406,9 @@ DAMAGES = list(png_damage.CORRUPTIONS)
 @pytest.mark.parametrize("damage", DAMAGES)
 def test_corrupt_radar_png_content_named_at_load(root: Path, damage: str) -> None:
     path = root / DB / "radar" / f"{T0}.png"
-    path.write_bytes(png_damage.CORRUPTIONS[damage](path.read_bytes()))
-    with pytest.raises(DatasetError, match="unreadable PNG") as err:
-        OxfordRadarRobotCar(root=str(root)).load(f"{DB}/{T0}")
-    assert str(path) in str(err.value)
-    ds = OxfordRadarRobotCar(root=str(root), on_error="skip")
-    with pytest.raises(DatasetError):
-        ds.load(f"{DB}/{T0}")
-    assert [s.item for s in ds.skipped] == [str(path)]
+    png_damage.assert_damage_named_at_load(
+        partial(OxfordRadarRobotCar, root=str(root)), f"{DB}/{T0}", path, damage, "unreadable PNG"
+    )
 
 
 @pytest.mark.parametrize("damage", DAMAGES)
