@@ -1,8 +1,11 @@
 """Devices, numeric precision, memory format and seeding for training and evaluation.
 
 A run's ``device`` (``auto`` | ``cpu`` | ``cuda`` | ``cuda:N``) and ``precision`` (``fp32`` |
-``bf16``) (``mpr.spec.RunSettings``) are resolved here. bf16 runs under ``torch.autocast`` on
-CPU and CUDA (CPUs with AMX run it much faster); descriptors and losses stay float32.
+``bf16`` | ``auto``) (``mpr.spec.RunSettings``) are resolved here. bf16 runs under
+``torch.autocast`` on CPU and CUDA (CPUs with AMX run it much faster); descriptors and losses
+stay float32. ``auto`` is resolved once per run: for training by :func:`training_precision`
+(bf16 where the device runs it fast), for inference by ``mpr.fastpath`` (the same device test
+plus a bf16-vs-fp32 check on the first batch).
 """
 
 from __future__ import annotations
@@ -17,12 +20,13 @@ import numpy as np
 import torch
 
 from .errors import RecipeError
+from .spec import RUN_PRECISIONS
 
 if TYPE_CHECKING:  # pragma: no cover
+    from .fastpath import PrecisionChoice
     from .spec import RunSettings
 
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
-PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 
 
 def resolve_device(name: str | torch.device | None = "auto") -> torch.device:
@@ -51,21 +55,46 @@ def resolve_device(name: str | torch.device | None = "auto") -> torch.device:
 
 
 def check_precision(precision: str | None) -> str:
-    """The precision name, validated."""
+    """``fp32`` | ``bf16`` | ``auto``, validated (None means fp32)."""
     value = "fp32" if precision is None else str(precision).strip().lower()
-    if value not in PRECISIONS:
-        raise RecipeError(f"precision '{precision}' is not valid; valid: {', '.join(PRECISIONS)}")
+    if value not in RUN_PRECISIONS:
+        raise RecipeError(
+            f"precision '{precision}' is not valid; valid: {', '.join(RUN_PRECISIONS)}"
+        )
     return value
 
 
 def run_device(run: RunSettings) -> tuple[torch.device, str]:
-    """The run's (device, precision)."""
+    """The run's (device, precision as the recipe says it: ``auto`` is not resolved here)."""
     return resolve_device(run.device), check_precision(run.precision)
 
 
+def training_precision(device: torch.device, precision: str | None) -> PrecisionChoice:
+    """The precision a training run on ``device`` uses, and why.
+
+    ``fp32`` and ``bf16`` are kept as asked. ``auto`` becomes bf16 where the device runs it fast
+    (``mpr.fastpath.bf16_support``: a GPU with bf16 support, a CPU with AMX-BF16) and fp32
+    otherwise; training keeps float32 master weights, so there is no output check as in
+    inference. Under torchrun the main process decides for every process.
+    """
+    from . import distributed
+    from .fastpath import PrecisionChoice, bf16_support
+
+    requested = check_precision(precision)
+    if requested != "auto":
+        return PrecisionChoice(requested, requested, f"{requested} asked for")
+    supported, why = bf16_support(device)
+    choice = PrecisionChoice("auto", "bf16" if supported else "fp32", why)
+    return distributed.broadcast_object(choice, "sharing the precision choice")
+
+
 def autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager[Any]:
-    """``torch.autocast`` to bf16 for ``precision == "bf16"``, a no-op context for fp32."""
-    if check_precision(precision) == "fp32":
+    """``torch.autocast`` to bf16 for ``precision == "bf16"``, a no-op context for fp32
+    (``auto`` must be resolved first)."""
+    value = check_precision(precision)
+    if value == "auto":
+        raise RecipeError("precision 'auto' must be resolved to fp32 or bf16 before it runs")
+    if value == "fp32":
         return contextlib.nullcontext()
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 

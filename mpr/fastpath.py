@@ -38,12 +38,11 @@ import torch.nn.functional as F
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from .devices import to_device, use_channels_last
-from .errors import RecipeError
+from .devices import RUN_PRECISIONS, check_precision, to_device, use_channels_last
 
 log = logging.getLogger(__name__)
 
-INFERENCE_PRECISIONS: tuple[str, ...] = ("fp32", "bf16", "auto")
+INFERENCE_PRECISIONS: tuple[str, ...] = RUN_PRECISIONS
 #: The smallest cosine between a frame's bf16 and fp32 outputs for ``auto`` to keep bf16.
 COSINE_THRESHOLD = 0.9999
 #: Frames of the first batch that the checks run on (bounds their cost at large batches).
@@ -56,12 +55,7 @@ Inputs = Mapping[str, "torch.Tensor | np.ndarray"]
 
 def check_inference_precision(precision: str | None) -> str:
     """``fp32`` | ``bf16`` | ``auto``, validated (None means fp32)."""
-    value = "fp32" if precision is None else str(precision).strip().lower()
-    if value not in INFERENCE_PRECISIONS:
-        raise RecipeError(
-            f"precision '{precision}' is not valid; valid: {', '.join(INFERENCE_PRECISIONS)}"
-        )
-    return value
+    return check_precision(precision)
 
 
 def cpu_has_amx_bf16() -> bool:

@@ -82,6 +82,12 @@ class Component(Mapping[str, Any]):
         return cls(str(config["name"]), {k: v for k, v in config.items() if k != "name"})
 
 
+#: The numeric precisions that run.
+PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
+#: What a recipe or a ``--precision`` option may say (``auto`` is resolved to one of the above).
+RUN_PRECISIONS: tuple[str, ...] = (*PRECISIONS, "auto")
+
+
 @dataclass(frozen=True)
 class RunSettings:
     """The recipe's top-level run keys."""
@@ -90,7 +96,7 @@ class RunSettings:
     description: str | None = None
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:N
-    precision: str = "fp32"  # fp32 | bf16
+    precision: str = "fp32"  # fp32 | bf16 | auto (resolved per run, mpr.devices)
 
 
 @dataclass(frozen=True)

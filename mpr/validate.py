@@ -32,6 +32,7 @@ from .settings import (
 )
 from .spec import (
     DATASET_KEYS,
+    RUN_PRECISIONS,
     WEIGHT_KEY,
     BranchSpec,
     Component,
@@ -57,7 +58,7 @@ TOP_LEVEL = {
     "eval": dict,
     "tracking": dict,
 }
-CHOICES = {"device": ("auto", "cpu", "cuda"), "precision": ("fp32", "bf16")}
+CHOICES = {"device": ("auto", "cpu", "cuda"), "precision": RUN_PRECISIONS}
 SENSOR_KEYS = ("source", "representation", "encoder")
 BRANCH_KEYS = ("inputs", "fuser", "aggregator")
 #: Constructor arguments the core supplies itself (never required from a recipe).

@@ -95,7 +95,9 @@ def eval_command(
     compare_precision: bool = typer.Option(
         False, "--compare-precision", help="Also run the other precision (fp32/bf16)."
     ),
-    precision: str | None = typer.Option(None, "--precision", help="fp32 | bf16."),
+    precision: str | None = typer.Option(
+        None, "--precision", help="fp32 | bf16 | auto (default: the recipe's precision)."
+    ),
     device: str | None = typer.Option(None, "--device", help="auto | cpu | cuda[:N]."),
     run: str | None = typer.Option(
         None, "--run", help="Log to this MLflow run (e.g. the training run) instead of a new one."
@@ -145,6 +147,7 @@ def eval_command(
         write_json(report.to_dict())
         return
     console.print(results_table(report))
+    console.print(report.precision_line(), highlight=False)
     for note in report.notes:
         err_console.print(f"[yellow]note:[/] {note}", highlight=False)
     for split_name in report.splits:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,9 @@ from .metrics import evaluate_matches, percent_n
 from .outputs import OutputFolder, save_outputs, write_results
 from .results import EvalReport, VariantResult
 from .variants import QueryVariant, plan_variants, variant_view
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..fastpath import PrecisionChoice
 
 ProgressFactory = Callable[[str], ProgressCallback]
 """Given a description ("BS database"), returns the (done, total) callback of a new bar."""
@@ -112,19 +115,28 @@ def evaluate(
             model = build_model(spec)
             notes.append("no checkpoint: evaluated the recipe's untrained (initial) model")
     settings = spec.eval
-    prec = check_precision(precision or spec.run.precision)
-    precisions = [prec] + ([p for p in ("fp32", "bf16") if p != prec] if compare_precision else [])
+    requested = check_precision(precision or spec.run.precision)
     dev = resolve_device(device or spec.run.device)
     prepare_model(model, dev)
     from ..data.pipeline import DataPipeline
 
     tests = test_splits(spec, splits)
+    pipelines: dict[str, Any] = {}  # built once; the first split's early for precision: auto
+    if requested == "auto":
+        first = next(iter(tests))
+        pipelines[first] = DataPipeline(spec, tests[first].to_mapping())
+        choice = auto_precision(model, pipelines[first], dev)
+    else:
+        choice = fixed_precision(requested, dev)
+    prec = choice.precision
+    precisions = [prec] + ([p for p in ("fp32", "bf16") if p != prec] if compare_precision else [])
 
     from ..tracking import Tracker
 
     name = spec.name
     tags = {"mpr.kind": "eval"} if run_id is None else {"mpr.evaluated": "true"}
     tags["mpr.eval.precision"] = ",".join(precisions)
+    tags["mpr.eval.precision_reason"] = choice.reason
     tags["mpr.eval.retriever"] = str(chosen_retriever(settings)["name"])
     if checkpoint is not None:
         tags["mpr.checkpoint"] = str(Path(checkpoint).resolve())
@@ -151,11 +163,15 @@ def evaluate(
             notes=notes,
             checkpoint=str(checkpoint) if checkpoint else None,
             run_id=tracker.run_id,
+            precision_requested=choice.requested,
+            precision_reason=choice.reason,
         )
         db_ids: dict[str, list[str]] = {}
         with folder.open():
             for label, config in tests.items():
-                pipeline = DataPipeline(spec, config.to_mapping())
+                pipeline = pipelines.pop(label, None)
+                if pipeline is None:
+                    pipeline = DataPipeline(spec, config.to_mapping())
                 variants, vnotes = plan_variants(settings, pipeline.renderer, rotate, weather)
                 for n in vnotes:
                     if n not in report.notes:
@@ -168,6 +184,37 @@ def evaluate(
         if checkpoint is not None and run_id is None and log_checkpoint:
             tracker.log_artifact(checkpoint, "checkpoint")
     return report
+
+
+def fixed_precision(precision: str, device: Any) -> PrecisionChoice:
+    """The choice for an explicit ``fp32`` / ``bf16`` (saying when bf16 will be slow)."""
+    from ..fastpath import PrecisionChoice, bf16_support
+
+    reason = f"{precision} asked for"
+    if precision == "bf16":
+        supported, why = bf16_support(device)
+        reason += "" if supported else f", but {why}"
+    return PrecisionChoice(precision, precision, reason)
+
+
+def auto_precision(model: Any, pipeline: Any, device: Any) -> PrecisionChoice:
+    """``precision: auto`` decided once for the whole evaluation, by ``mpr.fastpath`` on the
+    first database frames of ``pipeline`` (up to ``fastpath.CHECK_FRAMES``), so that every
+    database and query descriptor is computed at the same precision. Under torchrun the main
+    process decides for every process."""
+    from .. import distributed
+    from ..devices import eval_mode
+    from ..fastpath import CHECK_FRAMES, PrecisionChoice, prepare_for_inference
+
+    ids = [f.id for f in pipeline.split.database[:CHECK_FRAMES]]
+    if not ids:  # nothing to check on; the split is refused with its own error later
+        choice = PrecisionChoice("auto", "fp32", "no database frame to check bf16 on")
+    else:
+        with eval_mode(model):
+            runner = prepare_for_inference(model, device, "auto", sample=pipeline.images(ids))
+        assert runner.choice is not None
+        choice = runner.choice
+    return distributed.broadcast_object(choice, "sharing the precision choice")
 
 
 def _evaluate_split(

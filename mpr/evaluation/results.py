@@ -63,6 +63,14 @@ class EvalReport:
     notes: list[str] = field(default_factory=list)
     artifacts: list[Path] = field(default_factory=list)
     database_xy: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    precision_requested: str = ""  # fp32 | bf16 | auto ("" where unknown)
+    precision_reason: str = ""  # why ``precision`` ran
+
+    def precision_line(self) -> str:
+        """``precision: bf16 (auto: <reason>)``: which precision ran and why."""
+        why = self.precision_reason or "as asked"
+        prefix = "auto: " if self.precision_requested == "auto" else ""
+        return f"precision: {self.precision} ({prefix}{why})"
 
     def result(self, split: str, key: str = "") -> VariantResult:
         for r in self.results:
@@ -104,6 +112,8 @@ class EvalReport:
         return {
             "name": self.name,
             "precision": self.precision,
+            "precision_requested": self.precision_requested,
+            "precision_reason": self.precision_reason,
             "checkpoint": self.checkpoint,
             "run_id": self.run_id,
             "output_dir": str(self.output_dir),

@@ -43,6 +43,7 @@ from ..devices import (
     run_device,
     seed_everything,
     to_device,
+    training_precision,
     use_channels_last,
 )
 from ..errors import RecipeError, TrainingError
@@ -142,7 +143,9 @@ class Trainer:
         self.settings = spec.train
         self.data = spec.data.settings
         self.seed = int(spec.run.seed)
-        self.device, self.precision = run_device(spec.run)
+        self.device, precision = run_device(spec.run)
+        self.precision_choice = training_precision(self.device, precision)  # auto resolved once
+        self.precision = self.precision_choice.precision
         self.channels_last = use_channels_last(self.device)
         self.reporter = reporter or Reporter(quiet=True)
         self.eval_batch = int(spec.eval.batch_size)
@@ -660,6 +663,11 @@ def _train(
                 reporter.log(f"logging to the tracking store the run started in: {uri}")
             with _open_tracker(spec, run_id, uri) as tracker:
                 trainer.tracking_uri = stable_uri(tracker.uri) if tracker.enabled else None
+                choice = trainer.precision_choice
+                tags = {"mpr.train.precision": choice.precision}
+                tracker.set_tags({**tags, "mpr.train.precision_reason": choice.reason})
+                if choice.requested == "auto":
+                    reporter.log(f"precision: {choice.precision} (auto: {choice.reason})")
                 if run_id is None:
                     run_id = distributed.broadcast_object(
                         tracker.run_id or uuid.uuid4().hex, "sharing the run id"
