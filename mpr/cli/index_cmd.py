@@ -7,7 +7,11 @@ A session is ``--split LABEL`` (a ``data.test`` label of the model's recipe, or 
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -30,27 +34,69 @@ PRECISION_OPT = typer.Option(None, "--precision", help="fp32 | bf16 | auto.")
 URI_OPT = typer.Option(None, "--tracking-uri", help="MLflow tracking URI for runs:/ models.")
 BATCH_OPT = typer.Option(32, "--batch-size", help="Frames per forward pass.")
 CHUNK_OPT = typer.Option(1024, "--chunk", help="Frames described before they are added.")
+RADIUS_OPT = typer.Option(
+    None,
+    "--radius",
+    help="A match is right within this distance (m; default data.test_radius).",
+)
+QUIET_OPT = typer.Option(False, "--quiet", "-q", help="No progress bars.")
 EXCLUDE_HELP = "Loop-closure mode: ignore entries newer than the query minus this (s)."
+
+
+@dataclass(frozen=True)
+class FrameOptions:
+    """The options of the commands that describe a session's frames with a model, in the
+    order ``--help`` lists them (see :func:`frame_options`)."""
+
+    overrides: list[str] = field(metadata={"option": SET_OPT})
+    batch_size: int = field(metadata={"option": BATCH_OPT})
+    chunk: int = field(metadata={"option": CHUNK_OPT})
+    device: str | None = field(metadata={"option": DEVICE_OPT})
+    precision: str | None = field(metadata={"option": PRECISION_OPT})
+    tracking_uri: str | None = field(metadata={"option": URI_OPT})
+
+    def load_model(self, source: str, stored_overrides: list[str] | None = None) -> Any:
+        """The model of ``source``, with a database's own ``--set`` overrides first."""
+        from ..api import load
+
+        return load(
+            source,
+            overrides=[*(stored_overrides or []), *self.overrides],
+            device=self.device,
+            precision=self.precision,
+            tracking_uri=self.tracking_uri,
+        )
+
+
+def frame_options(func: Callable[..., None]) -> Callable[..., None]:
+    """Give a command the :class:`FrameOptions` options, listed just before its ``as_json``
+    one; the command receives them together as its keyword-only ``options`` argument."""
+    own = [
+        p for p in inspect.signature(func, eval_str=True).parameters.values() if p.name != "options"
+    ]
+    at = [p.name for p in own].index("as_json")
+    kind = inspect.Parameter.POSITIONAL_OR_KEYWORD
+    hints = inspect.get_annotations(FrameOptions, eval_str=True)
+    shared = [
+        inspect.Parameter(f.name, kind, default=f.metadata["option"], annotation=hints[f.name])
+        for f in fields(FrameOptions)
+    ]
+
+    @functools.wraps(func)
+    def command(**kwargs: Any) -> None:
+        options = FrameOptions(**{f.name: kwargs.pop(f.name) for f in fields(FrameOptions)})
+        func(**kwargs, options=options)
+
+    command.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
+        [*own[:at], *shared, *own[at:]], return_annotation=None
+    )
+    return command
 
 
 def _session_arg(text: str) -> tuple[str | None, str]:
     """``LABEL:PART`` (or ``LABEL``, part database)."""
     label, _, part = text.partition(":")
     return (label or None), (part or "database")
-
-
-def _load_model(
-    source: str,
-    overrides: list[str],
-    device: str | None,
-    precision: str | None,
-    tracking_uri: str | None,
-) -> Any:
-    from ..api import load
-
-    return load(
-        source, overrides=overrides, device=device, precision=precision, tracking_uri=tracking_uri
-    )
 
 
 def _stored_source(source: str) -> str:
@@ -61,6 +107,7 @@ def _stored_source(source: str) -> str:
 
 @index_app.command("build")
 @reports_errors
+@frame_options
 def build(
     source: str = typer.Argument(
         ...,
@@ -90,24 +137,17 @@ def build(
         "one built (e.g. the validation drive itself, for loop closure).",
     ),
     exclude_recent: float = typer.Option(0.0, "--exclude-recent", help=EXCLUDE_HELP),
-    radius: float | None = typer.Option(
-        None,
-        "--radius",
-        help="A match is right within this distance (m; default data.test_radius).",
-    ),
-    overrides: list[str] = SET_OPT,
-    batch_size: int = BATCH_OPT,
-    chunk: int = CHUNK_OPT,
-    device: str | None = DEVICE_OPT,
-    precision: str | None = PRECISION_OPT,
-    tracking_uri: str | None = URI_OPT,
+    radius: float | None = RADIUS_OPT,
     as_json: bool = typer.Option(False, "--json", help="Print the database info as JSON."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    quiet: bool = QUIET_OPT,
+    *,
+    options: FrameOptions,
 ) -> None:
     """Describe every frame of a dataset session and save them as a place database."""
     from ..indexing import build_database, calibrate_on_session, open_session
 
-    model = _load_model(source, overrides, device, precision, tracking_uri)
+    batch_size, chunk = options.batch_size, options.chunk
+    model = options.load_model(source)
     session = open_session(model.spec, split, part)
     with progress_bars(quiet or as_json) as bars:
         tick = bars(f"{session.name}") if bars else None  # type: ignore[operator]
@@ -133,7 +173,7 @@ def build(
             db.calibration, db.threshold = against.calibration, against.threshold
     db.model_source = _stored_source(source)
     assert db.session is not None
-    db.session.update(overrides=list(overrides), exclude_recent_s=exclude_recent)
+    db.session.update(overrides=list(options.overrides), exclude_recent_s=exclude_recent)
     out = db.save(output)
     if as_json:
         write_json({"path": str(out), **db.info()})
@@ -165,6 +205,7 @@ def _fmt(value: float | None, digits: int = 3) -> str:
 
 @index_app.command("query")
 @reports_errors
+@frame_options
 def query(
     database: Path = typer.Argument(..., metavar="DATABASE", help="A place database folder."),
     split: str | None = SPLIT_OPT,
@@ -184,20 +225,12 @@ def query(
         help="Accept matches closer than this squared distance (default: "
         "the database's validation threshold).",
     ),
-    radius: float | None = typer.Option(
-        None,
-        "--radius",
-        help="A match is right within this distance (m; default data.test_radius).",
-    ),
+    radius: float | None = RADIUS_OPT,
     loops_only: bool = typer.Option(False, "--loops-only", help="List only accepted matches."),
-    overrides: list[str] = SET_OPT,
-    batch_size: int = BATCH_OPT,
-    chunk: int = CHUNK_OPT,
-    device: str | None = DEVICE_OPT,
-    precision: str | None = PRECISION_OPT,
-    tracking_uri: str | None = URI_OPT,
     as_json: bool = typer.Option(False, "--json", help="Print every match as JSON."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    quiet: bool = QUIET_OPT,
+    *,
+    options: FrameOptions,
 ) -> None:
     """Match every frame of a session against a database: per-scan matches and loop closures."""
     from ..indexing import open_session, query_session
@@ -208,9 +241,7 @@ def query(
     source = model_source or db.model_source
     if not source:
         raise MprError(f"{database}: the database does not name its model; give --model")
-    model = _load_model(
-        source, [*stored.get("overrides", []), *overrides], device, precision, tracking_uri
-    )
+    model = options.load_model(source, stored.get("overrides", []))
     if db.dim != model.descriptor_dim:
         raise MprError(
             f"{database}: entries have {db.dim} dimensions but {source} gives "
@@ -230,8 +261,8 @@ def query(
             k,
             radius,
             window,
-            batch_size,
-            chunk,
+            options.batch_size,
+            options.chunk,
             bars(session.name) if bars else None,
         )  # type: ignore[operator]
     if as_json:
