@@ -69,7 +69,8 @@ def roll_columns(image: Any, angle: float, columns: int, what: str) -> Any:
     if abs(steps - k) > 1e-6 * max(1.0, abs(steps)):
         raise MprError(
             f"{what} ({columns} columns) rotates by whole columns only: {angle!r} rad is "
-            f"{steps:.6g} columns; use a multiple of 2*pi/{columns}"
+            f"{steps:.6g} columns; use a multiple of 2*pi/{columns} = "
+            f"{2.0 * math.pi / columns:.9g} rad"
         )
     k %= columns
     if isinstance(image, np.ndarray):

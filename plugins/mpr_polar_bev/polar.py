@@ -8,14 +8,11 @@ from typing import Annotated, Any
 import numpy as np
 
 from mpr import Range
-from mpr.errors import MprError
+from mpr.components import roll_columns
 from mpr.frames import PointCloud, PolarScan, SensorData
 
 from .density import CELLS, METRES, DensityBEV
 from .polar_scan import resample_polar_scan
-
-#: Relative tolerance (in columns) within which an angle counts as a whole number of columns.
-COLUMN_TOLERANCE = 1e-6
 
 
 def polar_cells(xyz: np.ndarray, rows: int, cols: int, max_range: float) -> np.ndarray:
@@ -77,8 +74,9 @@ class PolarBEV(DensityBEV):
             reference_radar_crop: the reference's nuScenes radar quirk: project over twice
                 the range with twice the rows, normalise, then keep the first ``rows`` rows.
         """
-        super().__init__(rows, cols, max_range, z_min, z_max, voxel_size, count_cap,
-                         normalization, crop_3d)
+        super().__init__(
+            rows, cols, max_range, z_min, z_max, voxel_size, count_cap, normalization, crop_3d
+        )
         self.reference_radar_crop = bool(reference_radar_crop)
 
     @property
@@ -97,24 +95,7 @@ class PolarBEV(DensityBEV):
         image = self._density(polar_cells(xyz, rows, self.cols, extent), rows)
         return image[None, : self.rows]
 
-    def columns_for(self, angle: float) -> int:
-        """The whole number of columns a sensor turn of ``angle`` radians shifts the image by."""
-        steps = angle / self.rotation_step
-        k = round(steps)
-        if abs(steps - k) > COLUMN_TOLERANCE * max(1.0, abs(steps)):
-            raise MprError(
-                f"polar_bev ({self.cols} columns) rotates by whole columns only: {angle!r} rad "
-                f"is {steps:.6g} columns; use a multiple of 2*pi/{self.cols} = "
-                f"{self.rotation_step:.9g} rad"
-            )
-        return int(k)
-
     def rotate_image(self, image: Any, angle: float) -> Any:
         """The image seen by the sensor turned by ``angle`` (CCW): columns roll right by
         ``angle / rotation_step``. Accepts a torch tensor or a numpy array (..., C, H, W)."""
-        k = self.columns_for(angle) % self.cols
-        if isinstance(image, np.ndarray):
-            return np.roll(image, k, axis=-1)
-        import torch
-
-        return torch.roll(image, shifts=k, dims=-1)
+        return roll_columns(image, angle, self.cols, "polar_bev")
