@@ -88,16 +88,32 @@ def test_the_console_script_is_the_launcher() -> None:
     assert script.value == "mpr.launcher:main"
 
 
-def single_command(body: Callable[[], None]) -> typer.Typer:
+def interrupt() -> None:
+    raise KeyboardInterrupt
+
+
+def own_exit() -> None:
+    raise typer.Exit(130)  # a 130 of the command's own, not an interrupt
+
+
+@pytest.mark.parametrize(
+    ("body", "stderr"),
+    [
+        (interrupt, "interrupted\n"),  # Typer alone would exit 130 silently
+        (reports_errors(interrupt), "interrupted\n"),  # the command's line, not a second one
+        (own_exit, ""),
+    ],
+    ids=["unreported", "reported", "not an interrupt"],
+)
+def test_a_command_interrupt_prints_the_line_once(
+    body: Callable[[], None],
+    stderr: str,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     app = MprTyper(name="mpr")
     app.command("run")(body)
     app.command("other")(lambda: None)  # a second command, so "run" is a sub-command
-    return app
-
-
-def run_launcher(
-    app: typer.Typer, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> tuple[object, str]:
     monkeypatch.setattr(sys, "argv", ["mpr", "run"])
     monkeypatch.setattr(mpr.cli, "main", lambda: app(prog_name="mpr"))
     before = signal.getsignal(signal.SIGINT)
@@ -106,35 +122,7 @@ def run_launcher(
             launcher.main()
     finally:
         signal.signal(signal.SIGINT, before)
-    return stopped.value.code, capsys.readouterr().err
-
-
-def test_an_interrupt_typer_would_end_silently_is_reported(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
-    def run() -> None:
-        raise KeyboardInterrupt
-
-    assert run_launcher(single_command(run), monkeypatch, capsys) == (130, "interrupted\n")
-
-
-def test_a_command_that_reports_its_interrupt_prints_the_line_once(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
-    @reports_errors
-    def run() -> None:
-        raise KeyboardInterrupt
-
-    assert run_launcher(single_command(run), monkeypatch, capsys) == (130, "interrupted\n")
-
-
-def test_other_exits_pass_through_quietly(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
-    def run() -> None:
-        raise typer.Exit(130)  # a 130 of the command's own, not an interrupt
-
-    assert run_launcher(single_command(run), monkeypatch, capsys) == (130, "")
+    assert (stopped.value.code, capsys.readouterr().err) == (130, stderr)
 
 
 def test_an_ignored_sigint_stays_ignored() -> None:
