@@ -1,4 +1,4 @@
-"""The lazy_triplet and structure_aware losses against hand-computed values."""
+"""The triplet losses and structure_aware against hand-computed values."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 from mpr_distillation.structure_aware import StructureAwareLoss, triplet_angles
-from mpr_distillation.triplet import LazyTripletLoss
+from mpr_distillation.triplet import LazyTripletLoss, TripletLoss
 
 from mpr.errors import RecipeError, TrainingError
 
@@ -32,6 +32,30 @@ def test_lazy_triplet_uses_the_chosen_key():
     assert loss.item() == pytest.approx(0.5 + 1 - 1.21)
     with pytest.raises(TrainingError, match="no descriptor 'fusion'"):
         LazyTripletLoss(on="fusion")({"descriptor": d}, epoch=1)
+
+
+def test_triplet_mean_over_negatives_hand_computed():
+    # hinges 0.5 + 1 - 4 -> 0 and 0.5 + 1 - 1.21 = 0.29: the mean over the two negatives
+    d = torch.tensor([[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [0.0, 1.1]]])
+    assert TripletLoss(margin=0.5)({"descriptor": d}).item() == pytest.approx(0.29 / 2)
+    same = LazyTripletLoss(margin=0.5, reduction="mean")({"descriptor": d})
+    assert same.item() == pytest.approx(0.29 / 2)
+    assert TripletLoss(margin=0.5, reduction="max")({"descriptor": d}).item() == pytest.approx(0.29)
+
+
+def test_triplet_mean_scores_collapse_above_a_separating_model():
+    # one look-alike negative closer than the positive, nine far ones: the hardest-negative loss
+    # prefers the collapsed model (its margin) to this one; the mean prefers this one
+    q, p = [0.0, 0.0], [0.5, 0.0]
+    d = torch.tensor([[q, p, [0.0, 0.3]] + [[2.0, 0.0]] * 9])
+    collapsed = torch.zeros_like(d)
+    for loss, prefers_collapse in ((LazyTripletLoss(0.5), True), (TripletLoss(0.5), False)):
+        assert bool(loss({"descriptor": collapsed}) < loss({"descriptor": d})) is prefers_collapse
+
+
+def test_triplet_rejects_an_unknown_reduction():
+    with pytest.raises(RecipeError, match="reduction must be one of max, mean, got 'sum'"):
+        TripletLoss(reduction="sum")  # type: ignore[arg-type]
 
 
 def test_triplet_angles_hand_computed():

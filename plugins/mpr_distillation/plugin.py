@@ -1,4 +1,4 @@
-"""Registers the ``lazy_triplet`` and ``structure_aware`` losses."""
+"""Registers the ``lazy_triplet``, ``triplet`` and ``structure_aware`` losses."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from mpr import ScopedRegistries, hookimpl
 @hookimpl
 def mpr_register_components(registries: ScopedRegistries) -> None:
     from .structure_aware import StructureAwareLoss
-    from .triplet import LazyTripletLoss
+    from .triplet import LazyTripletLoss, TripletLoss
 
     registries.losses.register("lazy_triplet", LazyTripletLoss)
+    registries.losses.register("triplet", TripletLoss)
     registries.losses.register("structure_aware", StructureAwareLoss)
