@@ -10,7 +10,7 @@ import pytest
 from fixtures.mulran_writer import write_sequence
 from fixtures.nuscenes_writer import NuScenesWriter, radar_records
 from mpr_mulran.dataset import MulRanDataset
-from mpr_mulran.protocols import PROTOCOLS, SEJONG_CENTRES, mulran_roles
+from mpr_mulran.protocols import PROTOCOLS, SEJONG_CENTRES, Protocol, mulran_roles
 from mpr_nuscenes.dataset import NuScenesDataset
 from mpr_nuscenes.protocols import autoplace_validation, day_cut_roles, imported_roles
 
@@ -174,3 +174,31 @@ def test_generic_mulran_protocol_on_written_sequences(tmp_path: Path) -> None:
     ).split()  # fmt: skip
     assert min(math.hypot(f.x, f.y - 100.0) for f in train.train_query) > 3.0
     assert len(train.train_query) == 4 + 5  # Town01 x = 4..7, Town02 x = 3.4..7.4
+
+
+def test_val_fraction_holds_out_the_end_of_each_query_sequence() -> None:
+    db = frames_at([0.0, 2.0, 4.0, 6.0, 8.0, 60.0])
+    qs = [SplitFrame(f"q{i}", x, 0.0, session="Q") for i, x in enumerate([0.5, 2.5, 4.5, 6.5])]
+    qs.append(SplitFrame("q4", 80.0, 0.0, session="Q"))  # held out, but nothing within 9 m
+    train = mulran_roles(db, qs, Protocol((), (), training=True), "train", 500.0, 50.0, 0.4)
+    assert [f.id for f in train["val_query"]] == ["q3"]
+    held = {"q3", "q4"}
+    assert not held & {f.id for f in train["train_query"]}  # never trained on
+    assert not held & {f.id for f in train["database"]}  # nor retrieved as themselves
+    assert len(train["train_query"]) == len(db) + 3
+    untouched = mulran_roles(db, qs, Protocol((), (), training=True), "train", 500.0, 50.0)
+    assert untouched["val_query"] == [] and len(untouched["train_query"]) == len(db) + 5
+
+
+def test_val_fraction_is_checked(tmp_path: Path) -> None:
+    _sequence(tmp_path, "Town01", 0.0)
+    _sequence(tmp_path, "Town02", 0.4)
+    common = {"root": str(tmp_path), "split": "generic", "database_sequences": ["Town01"],
+              "query_sequences": ["Town02"], "test_centres": []}  # fmt: skip
+    with pytest.raises(DatasetError, match=r"val_fraction must be in \[0, 1\), got 1.5"):
+        MulRanDataset(**common, part="train", val_fraction=1.5)
+    with pytest.raises(DatasetError, match="set part: train"):
+        MulRanDataset(**common, part="test", val_fraction=0.2)
+    split = MulRanDataset(**common, part="train", val_fraction=0.25).split()
+    assert [f.id.split("/")[0] for f in split.val_query] == ["Town02", "Town02"]
+    assert split.meta["val_fraction"] == 0.25

@@ -87,6 +87,7 @@ class MulRanDataset(SkippingDataset):
         test_centres: list[list[float]] | None = None,
         test_radius: float = 500.0,
         train_boundary: float = 50.0,
+        val_fraction: float = 0.0,
         lidar_tolerance: float = 0.05,
         pose_tolerance: float = 1.0,
         pose_sync: str | None = None,
@@ -117,6 +118,9 @@ class MulRanDataset(SkippingDataset):
             test_radius: test region = closer than this to a centre (m).
             train_boundary: training region = farther than test_radius + this from every
                 centre (m).
+            val_fraction: ``part: train``: the last fraction of every query sequence (in time)
+                held out as validation queries (validation AR@1 per epoch, ``best.pt``);
+                0 = none, as the paper's MulRan protocol.
             lidar_tolerance: largest radar-to-Ouster time gap (s).
             pose_tolerance: largest radar-to-pose time gap (s).
             pose_sync: "nearest" or "interpolate" (None: the protocol's; nearest for sejong,
@@ -136,6 +140,10 @@ class MulRanDataset(SkippingDataset):
             raise DatasetError(root, f"unknown MulRan split '{split}'; valid: {valid}")
         if part not in ("train", "test"):
             raise DatasetError(root, f"part must be 'train' or 'test', got '{part}'")
+        if not 0.0 <= float(val_fraction) < 1.0:
+            raise DatasetError(root, f"val_fraction must be in [0, 1), got {val_fraction}")
+        if float(val_fraction) > 0 and part != "train":
+            raise DatasetError(root, "val_fraction holds out training queries: set part: train")
         if pose_sync not in (None, "interpolate", "nearest"):
             raise DatasetError(
                 root, f"pose_sync must be 'nearest' or 'interpolate', got '{pose_sync}'"
@@ -167,6 +175,7 @@ class MulRanDataset(SkippingDataset):
         self.part = part
         self.test_radius = float(test_radius)
         self.train_boundary = float(train_boundary)
+        self.val_fraction = float(val_fraction)
         self.lidar_tolerance = float(lidar_tolerance)
         self.pose_tolerance = float(pose_tolerance)
         self.pose_sync = self.protocol.pose_sync
@@ -217,7 +226,13 @@ class MulRanDataset(SkippingDataset):
         db = [f for s in self.protocol.database_sequences for f in self._split_frames(s)]
         qs = [f for s in self.protocol.query_sequences for f in self._split_frames(s)]
         roles = mulran_roles(
-            db, qs, self.protocol, self.part, self.test_radius, self.train_boundary
+            db,
+            qs,
+            self.protocol,
+            self.part,
+            self.test_radius,
+            self.train_boundary,
+            self.val_fraction,
         )
         meta = {
             "dataset": "mulran",
@@ -231,6 +246,7 @@ class MulRanDataset(SkippingDataset):
             "region_centres": [list(c) for c in self.protocol.centres],
             "test_radius": self.test_radius,
             "train_boundary": self.train_boundary,
+            "val_fraction": self.val_fraction,
             "queries_in_database": self.part == "train",
             "pose_sync": self.pose_sync,
             "skipped_frames": len(self._skipped),

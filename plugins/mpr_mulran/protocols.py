@@ -84,6 +84,25 @@ def _where(frames: list[SplitFrame], mask: np.ndarray) -> list[SplitFrame]:
     return [f for f, ok in zip(frames, mask, strict=True) if ok]
 
 
+def hold_out_tail(
+    frames: list[SplitFrame], fraction: float
+) -> tuple[list[SplitFrame], list[SplitFrame]]:
+    """(kept, held out): the last ``fraction`` of every sequence's frames (in the given time
+    order) held out; a frame's sequence is its session (else its id up to the first "/")."""
+    if fraction <= 0 or not frames:
+        return list(frames), []
+    by_sequence: dict[str, list[SplitFrame]] = {}
+    for f in frames:
+        by_sequence.setdefault(f.session or f.id.split("/", 1)[0], []).append(f)
+    kept: list[SplitFrame] = []
+    held: list[SplitFrame] = []
+    for seq in by_sequence.values():
+        cut = len(seq) - int(round(fraction * len(seq)))
+        kept += seq[:cut]
+        held += seq[cut:]
+    return kept, held
+
+
 def mulran_roles(
     database: list[SplitFrame],
     queries: list[SplitFrame],
@@ -91,20 +110,28 @@ def mulran_roles(
     part: str,
     test_radius: float,
     train_boundary: float,
+    val_fraction: float = 0.0,
 ) -> dict[str, list[SplitFrame]]:
     """The roles of ``part`` ("train" | "test") from the database and query sequences' frames
-    (each in time order)."""
+    (each in time order).
+
+    ``val_fraction`` (train part): the last fraction of each query sequence's frames (in time)
+    are held out as validation queries: neither training queries nor database frames, and kept
+    only where a database frame is closer than the protocol's query radius.
+    """
     centres = np.array(protocol.centres, dtype=np.float64).reshape(-1, 2)
     if part == "train":
-        pool = database + queries
         if len(centres):
-            pool = _where(pool, in_train_region(_xy(pool), centres, test_radius, train_boundary))
-        return {
-            "database": _greedy(pool, protocol.database_distance),
-            "train_query": pool,
-            "val_query": [],
-            "test_query": [],
-        }
+            inside = in_train_region(_xy(database), centres, test_radius, train_boundary)
+            database = _where(database, inside)
+            inside = in_train_region(_xy(queries), centres, test_radius, train_boundary)
+            queries = _where(queries, inside)
+        queries, held_out = hold_out_tail(queries, val_fraction)
+        pool = database + queries
+        db = _greedy(pool, protocol.database_distance)
+        radius = float(np.nextafter(protocol.query_radius, 0.0))
+        val = _where(held_out, has_neighbour(_xy(held_out), _xy(db), radius)) if db else []
+        return {"database": db, "train_query": pool, "val_query": val, "test_query": []}
     if len(centres):
         database = _where(database, in_test_region(_xy(database), centres, test_radius))
         queries = _where(queries, in_test_region(_xy(queries), centres, test_radius))
