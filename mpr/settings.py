@@ -28,6 +28,10 @@ class AugmentSettings:
 
     rotation: bool = True  # angle-consistent random yaw (column shift of every polar sensor)
     translation: float = 0.0  # metres; uniform in [-t, t] on x and y (needs re-rendering)
+    # weather on training queries: augmentation configs ({name: fog, visibility: 50}, ...);
+    # a query gets one of them, chosen uniformly, with probability weather_probability
+    weather: tuple[Mapping[str, Any], ...] = ()
+    weather_probability: float = 0.5
 
 
 @dataclass(frozen=True)

@@ -318,6 +318,16 @@ class SpecBuilder:
                 augs.append(self.check_component(
                     f"eval.query_augmentations.{i}", aug, self.reg.augmentations
                 ))
+        train_weather: list[Component | None] = []
+        raw_augment = (self.data.get("train") or {}).get("augment") if isinstance(
+            self.data.get("train"), dict
+        ) else None
+        raw_weather = raw_augment.get("weather") if isinstance(raw_augment, dict) else None
+        if isinstance(raw_weather, list):
+            for i, aug in enumerate(raw_weather):
+                train_weather.append(self.check_component(
+                    f"train.augment.weather.{i}", aug, self.reg.augmentations
+                ))
         raw_retriever = (self.data.get("eval") or {}).get("retriever")
         retriever = None
         if raw_retriever is not None:
@@ -328,6 +338,11 @@ class SpecBuilder:
         if self.problems:
             return None
         assert run is not None and evaluation is not None
+        if train is not None and train_weather:
+            augment = dataclasses.replace(
+                train.augment, weather=tuple(a for a in train_weather if a is not None)
+            )
+            train = dataclasses.replace(train, augment=augment)
         evaluation = dataclasses.replace(
             evaluation,
             query_augmentations=tuple(a for a in augs if a is not None),
