@@ -1,8 +1,8 @@
 """The ``mpr`` console script (and ``python -m mpr``): Ctrl-C exits 130 with one line, even
 while the command line (Typer, torch, MLflow, ...) is still importing.
 
-This module imports only the standard library's ``os``, ``signal`` and ``sys`` and
-:mod:`mpr.signals`, so the handler is in place before any heavy import starts.
+This module imports only a few standard-library modules and :mod:`mpr.signals`, so the handler
+is in place before any heavy import starts.
 """
 
 from __future__ import annotations
