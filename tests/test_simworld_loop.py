@@ -37,3 +37,14 @@ def test_each_drive_goes_round_twice_and_revisits_its_places() -> None:
 def test_the_other_presets_do_not_drive_a_circuit() -> None:
     assert [n for n, p in PRESETS.items() if p.circuit] == ["loop"]
     assert PRESETS["quickstart"].route_length == 1000.0
+
+
+def test_the_study_preset_sits_between_quickstart_and_benchmark() -> None:
+    from mpr_simworld.sessions import build_sessions
+
+    study = get_preset("study")
+    assert (study.ouster_azimuths, study.nuscenes_azimuths) == (1024, 1084)  # real densities
+    _, sessions = build_sessions(study, seed=4)
+    keyframes = sum(len(s.keyframes) for s in sessions)
+    assert 1000 < keyframes < 4000, keyframes
+    assert {s.spec.role for s in sessions} == {"database", "train_query", "test_query"}

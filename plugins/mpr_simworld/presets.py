@@ -89,6 +89,22 @@ PRESETS: dict[str, Preset] = {
     ),
 }
 
+#: Between the two: a 2.5 km route through a 6 x 4 block town, the database, training and two
+#: test-query sessions, at the real sensors' densities (Ouster 64 x 1024, nuScenes 32 x 1084,
+#: Navtech 3360 range bins over 160 m) so that findings and timings transfer; the study suites'
+#: town (about 1.9 k keyframes).
+PRESETS["study"] = Preset(
+    name="study",
+    world=WorldConfig(blocks_x=6, blocks_y=4),
+    route_length=2500.0,
+    sessions=_sessions(2),
+    keyframe_every=5,
+    ouster_azimuths=1024,
+    nuscenes_azimuths=1084,
+    radar_range_bins=3360,
+    radar_max_range=160.0,
+)
+
 
 #: Two drives that go round the same closed circuit twice: each revisits its own places (loop
 #: closures at every second-lap scan); the second drive, a day later in the outer lane, is a
