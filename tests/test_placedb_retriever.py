@@ -58,6 +58,25 @@ def test_a_scan_context_database_ranks_by_the_column_shift_distance(
     assert [m[0].index for m in l2.query_batch(flat(queries), k=1)] != top1
 
 
+def test_the_top_1_is_the_one_mpr_eval_gets(scan_context: PlaceModel) -> None:
+    from mpr.retrievers import build_retriever, chosen_retriever
+
+    rng = np.random.default_rng(4)
+    db_grids = rng.uniform(0, 1, size=(60, RINGS, SECTORS)).astype(np.float32)
+    queries = rng.uniform(0, 1, size=(30, RINGS, SECTORS)).astype(np.float32)
+    spec = scan_context.spec
+    k_eval = max([*spec.eval.recall_at, spec.eval.top_k_saved])
+    assert k_eval > 10  # more rows than the recipe's ring-key candidates
+    retriever = build_retriever(spec.registries, chosen_retriever(spec.eval))
+    evaluated = retriever.search(flat(db_grids), flat(queries), k_eval).indices[:, 0]
+    db = PlaceDatabase(scan_context)
+    db.add(flat(db_grids))
+    for k in (1, 5):
+        assert [m[0].index for m in db.query_batch(flat(queries), k=k)] == evaluated.tolist()
+    # the candidates matter here: the exhaustive search finds other top-1s
+    assert brute_force_top1(db_grids, queries) != evaluated.tolist()
+
+
 def test_the_exclusion_window_works_with_a_retriever_of_its_own(
     scan_context: PlaceModel,
 ) -> None:

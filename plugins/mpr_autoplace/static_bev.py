@@ -52,8 +52,13 @@ class StaticRadarBEV(CartesianBEV):
             count_cap: per-cell point count cap.
             normalization: ``cap`` (count / cap) or ``reference``.
         """
-        super().__init__(rows=rows, cols=cols, max_range=max_range, count_cap=count_cap,
-                         normalization=normalization)
+        super().__init__(
+            rows=rows,
+            cols=cols,
+            max_range=max_range,
+            count_cap=count_cap,
+            normalization=normalization,
+        )
         self.max_radial_speed = float(max_radial_speed)
 
     def static_points(self, cloud: PointCloud) -> PointCloud:

@@ -36,29 +36,34 @@ class ScanContextRetriever:
         return "scan_context"
 
     def _grids(self, what: str, x: np.ndarray) -> np.ndarray:
-        return descriptor_grids(x, self.rings, self.sectors, what, "scan_context retrieval",
-                                "rings/sectors", np.float32)
+        return descriptor_grids(
+            x, self.rings, self.sectors, what, "scan_context retrieval", "rings/sectors", np.float32
+        )
 
     def search(self, database: np.ndarray, queries: np.ndarray, k: int) -> Neighbours:
         """The ``k`` best database rows per query by Scan Context distance, nearest first.
 
-        At least ``k`` ring-key candidates are re-ranked, so every row of the answer has a
-        stage-2 distance; ties are ordered by database index.
+        The ``candidates`` nearest ring keys are re-ranked by the stage-2 distance (ties by
+        database index); when ``k`` is larger, the next rows follow in ring-key order with
+        their stage-2 distances. So the first ``candidates`` rows, the top-1 among them, do not
+        depend on ``k``: ``mpr eval`` (k = its largest recall@N) and a ``PlaceDatabase``
+        (any k) rank alike.
         """
         db = self._grids("database", database)
         qs = self._grids("query", queries)
         if len(db) == 0:
             raise MprError("the database is empty: nothing to retrieve from")
         k = max(1, min(int(k), len(db)))
-        pool = min(len(db), max(self.candidates, k))
         db_keys, q_keys = ring_key(db), ring_key(qs)
         indices = np.empty((len(qs), k), dtype=np.int64)
         distances = np.empty((len(qs), k), dtype=np.float32)
         for i, (grid, key) in enumerate(zip(qs, q_keys, strict=True)):
             key_dist = ((db_keys - key) ** 2).sum(axis=1)
-            cand = np.lexsort((np.arange(len(db)), key_dist))[:pool]
-            dist = np.array([shift_distances(grid, db[c]).min() for c in cand])
-            order = np.lexsort((cand, dist))[:k]
-            indices[i] = cand[order]
+            near = np.lexsort((np.arange(len(db)), key_dist))[: max(k, self.candidates)]
+            dist = np.array([shift_distances(grid, db[c]).min() for c in near])
+            n = min(len(near), self.candidates)
+            order = np.lexsort((near[:n], dist[:n]))
+            order = np.concatenate([order, np.arange(n, len(near))])[:k]
+            indices[i] = near[order]
             distances[i] = dist[order]
         return Neighbours(indices=indices, distances=distances)
