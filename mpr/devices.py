@@ -99,17 +99,18 @@ def autocast(device: torch.device, precision: str) -> contextlib.AbstractContext
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
 
-def use_channels_last(device: torch.device) -> bool:
-    """Whether convolutions get channels-last tensors on this device.
+def use_channels_last(device: torch.device, precision: str = "fp32") -> bool:
+    """Whether convolutions get channels-last tensors on this device at this precision.
 
-    On CUDA channels-last feeds tensor cores directly. On the CPU it was measured on the
-    quickstart model (docs/training.md) and did not help, so CPU runs keep NCHW.
+    On CUDA channels-last feeds tensor cores directly. On the CPU it was measured
+    (docs/training.md): in fp32 it did not help, so fp32 CPU runs keep NCHW; under bf16
+    autocast it is what makes bf16 fast (oneDNN's AMX kernels), so bf16 CPU runs use it.
     ``MPR_CHANNELS_LAST=0|1`` overrides the choice.
     """
     forced = os.environ.get("MPR_CHANNELS_LAST")
     if forced in ("0", "1"):
         return forced == "1"
-    return device.type == "cuda"
+    return device.type == "cuda" or (device.type == "cpu" and precision == "bf16")
 
 
 def to_device(
@@ -125,10 +126,12 @@ def to_device(
     return out
 
 
-def prepare_model(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+def prepare_model(
+    model: torch.nn.Module, device: torch.device, precision: str = "fp32"
+) -> torch.nn.Module:
     """Move ``model`` to ``device`` in the memory format :func:`use_channels_last` picks."""
     model.to(device)
-    if use_channels_last(device):
+    if use_channels_last(device, precision):
         model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     return model
 
