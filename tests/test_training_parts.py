@@ -238,3 +238,16 @@ def test_untranslatable_sensor_fails_before_training(
     with pytest.raises(TrainingError, match="sensor '(lidar|radar)' cannot be translated"):
         train(build_spec(recipe, mpr.get_registries()), quiet=True)
     assert not (tmp_path / "runs").exists()
+
+
+def test_channels_last_on_the_cpu_only_under_bf16(monkeypatch: pytest.MonkeyPatch) -> None:
+    from mpr.devices import prepare_model, use_channels_last
+
+    monkeypatch.delenv("MPR_CHANNELS_LAST", raising=False)
+    cpu = torch.device("cpu")
+    assert not use_channels_last(cpu) and not use_channels_last(cpu, "fp32")
+    assert use_channels_last(cpu, "bf16")
+    conv = prepare_model(torch.nn.Conv2d(3, 4, 3), cpu, "bf16")
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last)
+    monkeypatch.setenv("MPR_CHANNELS_LAST", "0")
+    assert not use_channels_last(cpu, "bf16")
