@@ -19,6 +19,9 @@ CPU in fp32 with ``--threads`` torch threads:
   of ``--database`` synthetic L2-normalised descriptors, searched by the retriever ``mpr
   eval`` uses for the recipe (:func:`mpr.retrievers.chosen_retriever`); the median over
   ``--queries`` queries after two warm-up queries (building the database is not timed);
+  **batched**: the same queries in one ``query_batch`` call (median of 3 after 1), per query,
+  which is how ``mpr eval`` searches (a retriever that prepares the whole database per call,
+  such as RaPlace's FFT, pays that once per batch);
 - **parameters** and **GFLOPs** per frame: ``mpr.summary.summarize`` (the multiply-accumulate
   count ``mpr model bench`` reports; GFLOPs = 2 x MACs / 1e9). It counts the network only;
   for a method without parameters (the whole method is its rendering and its search) GFLOPs
@@ -82,6 +85,7 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("network_ms", "network ms"),
     ("extract_ms", "extract ms/frame"),
     ("query_ms", "retrieval ms/query"),
+    ("batch_query_ms", "batched ms/query"),
 )
 
 
@@ -100,6 +104,7 @@ class RuntimeRow:
     network_ms: float
     extract_ms: float
     query_ms: float
+    batch_query_ms: float  # all queries in one query_batch call, per query
     database: int
     queries: int
     k: int
@@ -251,6 +256,7 @@ def measure(
         qs = _descriptors(queries, dim, rng)
         search = _cycle([lambda q=q: db.query(q, k=k) for q in qs])
         query = time_calls({"query": search}, min(2, queries), queries, nothing)["query"]
+        batch = time_calls({"batch": lambda: db.query_batch(qs, k=k)}, 1, 3, nothing)["batch"]
         params = int(summary.parameters)
         return RuntimeRow(
             recipe=name,
@@ -264,6 +270,7 @@ def measure(
             network_ms=times["network"].median,
             extract_ms=times["extract"].median,
             query_ms=query.median,
+            batch_query_ms=batch.median / queries,
             database=database,
             queries=queries,
             k=k,
@@ -334,15 +341,16 @@ def header(argv: Sequence[str], args: argparse.Namespace, load: tuple[float, ...
             "bounds for an idle machine.",
             "",
             f"Extraction: median of {args.iters} runs after {args.warmup} warm-up runs, batch 1, "
-            "one synthetic raw frame of the dataset's sensor sizes (render = the representations, "
-            "network = the untrained model on the rendered images, extract = both through "
-            "`PlaceModel.describe`). Retrieval: `PlaceDatabase.query` of one descriptor against "
-            f"{args.database} synthetic descriptors with the retriever `mpr eval` uses, k as `mpr "
-            f"eval` asks for, median of {args.queries} queries. GFLOPs: 2 x the "
-            "multiply-accumulates of `mpr model bench` / `mpr model summary` per frame, the "
-            "network only (n/a: no network parameters; rendering and search are not counted). "
-            "Module docstring of "
-            "`benchmarks/methods_runtime.py`: the synthetic frames.",
+            "one synthetic raw frame of the dataset's sensor sizes (render = the "
+            "representations, network = the untrained model on the rendered images, extract = "
+            "both through `PlaceModel.describe`). Retrieval: `PlaceDatabase.query` of one "
+            f"descriptor against {args.database} synthetic descriptors with the retriever `mpr "
+            f"eval` uses, k as `mpr eval` asks for, median of {args.queries} queries one at a "
+            f"time; batched: the {args.queries} queries in one `query_batch` call (median of "
+            "3), per query. GFLOPs: 2 x the multiply-accumulates of `mpr model bench` / `mpr "
+            "model summary` per frame, the network only (n/a: no network parameters; rendering "
+            "and search are not counted). The synthetic frames: the module docstring of "
+            "`benchmarks/methods_runtime.py`.",
             "",
         ]
     )

@@ -417,10 +417,11 @@ class PlaceDatabase:
         n = len(self)
         want = min(n, k)
         need = np.full(len(rows), want, dtype=np.int64)
-        db_stamps = np.array([np.inf if s is None else s for s in self._entries.stamps])
         limits = np.zeros(len(rows))
+        db_stamps = np.zeros(0)
         excluding = stamps is not None and exclude_recent_s > 0
         if excluding:
+            db_stamps = np.array([np.inf if s is None else s for s in self._entries.stamps])
             limits = np.asarray(stamps, dtype=np.float64) - float(exclude_recent_s)
             stamped = np.sort(db_stamps[np.isfinite(db_stamps)])
             eligible = (n - len(stamped)) + np.searchsorted(stamped, limits, side="right")

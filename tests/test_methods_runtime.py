@@ -30,7 +30,7 @@ def test_the_table_of_a_method_without_parameters(runtime: ModuleType) -> None:
     assert row.recipe == "methods/scan_context" and row.retriever == "scan_context"
     assert row.descriptor_dim == 20 * 60 and row.parameters == 0 and row.gflops is None
     assert row.sensors == "lidar: PointCloud 65536"
-    for ms in (row.render_ms, row.network_ms, row.extract_ms, row.query_ms):
+    for ms in (row.render_ms, row.network_ms, row.extract_ms, row.query_ms, row.batch_query_ms):
         assert 0 < ms < 10_000 and math.isfinite(ms)
     assert row.k == 20 and row.database == 40 and row.threads == 1
     text = runtime.markdown([row])

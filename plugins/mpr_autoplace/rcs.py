@@ -141,10 +141,10 @@ class RCSReRankRetriever:
             raise MprError("the database is empty: nothing to retrieve from")
         k = max(1, min(int(k), len(db_space)))
         first = search(db_space, q_space, max(k, self.candidates))
-        p = histograms(q_hist, self.eps)
-        db_p = histograms(db_hist, self.eps)
         cand = first.indices  # Q x max(k, candidates), all found (exact search)
-        kl = kl_divergence(p[:, None, :], db_p[cand])
+        p = histograms(q_hist, self.eps)
+        cand_p = histograms(db_hist[cand.ravel()], self.eps).reshape(*cand.shape, self.bins)
+        kl = kl_divergence(p[:, None, :], cand_p)
         score = (1.0 - self.alpha) * first.distances.astype(np.float64) + self.alpha * kl
         n = min(self.candidates, cand.shape[1])
         order = np.lexsort((cand[:, :n], score[:, :n]), axis=1)
