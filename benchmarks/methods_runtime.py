@@ -305,7 +305,7 @@ def _cell(key: str, row: RuntimeRow) -> str:
     if key == "parameters":
         return f"{value:,}"
     if key.endswith("_ms"):
-        return f"{value:.3g}"
+        return f"{value:.0f}" if value >= 1000 else f"{value:.3g}"
     return str(value)
 
 
