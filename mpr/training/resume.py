@@ -2,8 +2,9 @@
 
 The checkpoint's embedded recipe is checked like any recipe (``mpr.validate.build_spec``) and
 decides the run; a recipe given beside ``--resume`` may only change ``train.epochs`` (to train
-longer). Where the run logs and writes is the original run's: its run directory (where the
-checkpoint lies) and the tracking store it was started in, never the current environment's.
+longer) and ``train.workers`` (which does not change results). Where the run logs and writes
+is the original run's: its run directory (where the checkpoint lies) and the tracking store it
+was started in, never the current environment's.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from ..registry import Registries
 from ..spec import RunSpec
 from ..validate import build_spec, with_values
 
-#: The setting a resumed run may change.
-RESUMABLE_KEYS = ("train.epochs",)
+#: The settings a resumed run may change.
+RESUMABLE_KEYS = ("train.epochs", "train.workers")
 #: Checkpoint entry holding the tracking URI the run was started with.
 TRACKING_URI_KEY = "tracking_uri"
 DEFAULT_OUTPUT = "runs"
@@ -91,8 +92,10 @@ def resume_point(
         if changed:
             raise TrainingError(
                 f"--resume: the recipe differs from the checkpoint's at {', '.join(changed)}; "
-                "only train.epochs may change when resuming"
+                "only train.epochs may change when resuming (and train.workers, which does "
+                "not change results)"
             )
-        if given.gives("train.epochs"):
-            spec = with_values(spec, {"train.epochs": given.train.epochs})
+        kept = {k: getattr(given.train, k.split(".")[1]) for k in RESUMABLE_KEYS if given.gives(k)}
+        if kept:
+            spec = with_values(spec, kept)
     return ResumePoint(spec, doc, path, str(doc["run_id"]))

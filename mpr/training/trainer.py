@@ -7,9 +7,10 @@ losses summed, Adam + StepLR, validation AR@1, a checkpoint and MLflow metrics.
 Randomness is reproducible and resumable: the model is initialised after ``seed_everything``;
 the epoch plan, the mining pool and each step's augmentation draw from generators seeded by
 (seed, epoch[, step]), and the global torch generator (dropout) is re-seeded from (seed,
-epoch, step) before every step. A run resumed from any checkpoint (end of an epoch, or the
-middle of one after a signal) therefore ends with the same weights as an uninterrupted one
-(``mpr.training.resume`` checks what may change).
+epoch, step) before every step; ``train.workers`` processes assemble the coming steps' inputs
+while a step runs, with the same result (``mpr.training.batches``). A run resumed from any
+checkpoint (end of an epoch, or the middle of one after a signal) therefore ends with the
+same weights as an uninterrupted one (``mpr.training.resume`` checks what may change).
 """
 
 from __future__ import annotations
@@ -55,11 +56,16 @@ from ..signals import StopRequests, signal_number
 from ..spec import RunSpec
 from ..views import Renderer
 from .augment import QueryAugmenter
+from .batches import Assembled, EpochSteps, StepInputs, TupleAssembler, check_workers
 from .epoch import EpochState
 from .interrupt import TrainingInterrupted
 from .losses import LossTerm, build_losses, total_loss
 from .progress import Reporter
 from .resume import DEFAULT_OUTPUT, TRACKING_URI_KEY, ResumePoint, resume_point, stable_uri
+from .seeds import PLAN as _PLAN
+from .seeds import POOL as _POOL
+from .seeds import augment_generator, torch_seed
+from .seeds import generator as _rng
 from .tuples import (
     EpochPlan,
     GroundTruth,
@@ -69,9 +75,6 @@ from .tuples import (
     random_negatives,
 )
 from .validation import recall_at_1
-
-# Stream labels of the seeded generators (part of their seeds: changing them changes runs).
-_PLAN, _AUGMENT, _POOL, _TORCH = 1, 2, 3, 4
 
 
 class Pipeline(Protocol):
@@ -103,18 +106,6 @@ class TrainResult:
     checkpoint: Path
     run_dir: Path
     history: list[dict[str, float]] = field(default_factory=list)
-
-
-def _rng(seed: int, *stream: int) -> np.random.Generator:
-    return np.random.default_rng([seed, *stream])
-
-
-def _torch_seed(seed: int, epoch: int, step: int, part: int = 0) -> int:
-    """The torch seed of one step (``part``: which slice of a step split over processes or
-    accumulation steps; part 0 keeps the one-process seed)."""
-    entropy = [seed, epoch, step, _TORCH] + ([part] if part else [])
-    words = np.random.SeedSequence(entropy).generate_state(2, np.uint32)
-    return int(words[0]) << 32 | int(words[1])
 
 
 def _check_split(batch_size: int, processes: int, accumulate: int) -> None:
@@ -203,10 +194,24 @@ class Trainer:
             self.settings.negatives,
         )
         self.augmenter = QueryAugmenter(
-            self.pipeline.renderer, self.settings.augment, self.pipeline.load_frame
+            self.pipeline.renderer,
+            self.settings.augment,
+            self.pipeline.load_frame,
+            weather=[
+                self.spec.registries.augmentations.build(dict(config))
+                for config in self.settings.augment.weather
+            ],
         )
         if self.augmenter.translation > 0:
             self._check_translation()
+        self.workers = check_workers(self.settings.workers)
+        self.assembler = TupleAssembler(
+            self.pipeline,
+            self.gt.query_ids,
+            self.gt.db_ids,
+            self.settings.negatives,
+            self.augmenter,
+        )
         self.epoch = 0  # completed epochs
         self.history: list[dict[str, float]] = []
         self.position: dict[str, Any] | None = None  # mid-epoch state to go on from
@@ -309,28 +314,31 @@ class Trainer:
     def batch_inputs(
         self, plan: EpochPlan, sl: slice, rng: np.random.Generator
     ) -> dict[str, torch.Tensor]:
-        """The images of the plan's tuples ``sl``, queries augmented."""
-        k = self.settings.negatives
-        rows = np.concatenate(
-            [plan.queries[sl, None], plan.positives[sl, None], plan.negatives[sl]], axis=1
-        )
-        q_ids = [self.gt.query_ids[i] for i in rows[:, 0]]
-        ids: list[str] = []
-        for i, row in enumerate(rows):
-            ids.append(q_ids[i])
-            ids.extend(self.gt.db_ids[j] for j in row[1:])
-        images = {s: torch.from_numpy(np.asarray(v)) for s, v in self.pipeline.images(ids).items()}
-        if self.augmenter.active:
-            for i, qid in enumerate(q_ids):
-                at = i * (2 + k)
-                augmented = self.augmenter(qid, {s: v[at] for s, v in images.items()}, rng)
-                for s, image in augmented.items():
-                    images[s][at] = image
-        return to_device(images, self.device, self.channels_last)
+        """The images of the plan's tuples ``sl``, queries augmented, on the run's device."""
+        return to_device(self.assembler.images(plan, sl, rng), self.device, self.channels_last)
 
-    def step(self, plan: EpochPlan, epoch: int, step: int) -> dict[str, float]:
+    def epoch_inputs(self, state: EpochState, steps: int) -> StepInputs:
+        """The remaining steps' inputs of an epoch, from ``train.workers`` processes."""
+        acc = int(self.settings.accumulate)
+        epoch_steps = EpochSteps(
+            self.assembler,
+            state.plan,
+            seed=self.seed,
+            epoch=state.epoch,
+            first=state.done,
+            last=steps,
+            batch_size=self.settings.batch_size,
+            local=self.settings.batch_size // self.parts,
+            parts=[self.world.rank * acc + micro for micro in range(acc)],
+        )
+        return StepInputs(epoch_steps, self.workers, pin_memory=self.device.type == "cuda")
+
+    def step(
+        self, plan: EpochPlan, epoch: int, step: int, slices: Sequence[Assembled] | None = None
+    ) -> dict[str, float]:
         """One optimizer step on the global batch ``step``: this process's slices of it (one
-        per accumulation step); the loss values returned are this process's mean."""
+        per accumulation step, assembled here unless given); the loss values returned are
+        this process's mean."""
         b, per = self.settings.batch_size, 2 + self.settings.negatives
         acc = int(self.settings.accumulate)
         local = b // self.parts
@@ -339,10 +347,14 @@ class Trainer:
         sums: dict[str, float] = {}
         for micro in range(acc):
             part = self.world.rank * acc + micro
-            torch.manual_seed(_torch_seed(self.seed, epoch, step, part))
-            rng = _rng(self.seed, epoch, step, _AUGMENT, *([part] if part else []))
-            start = step * b + part * local
-            inputs = self.batch_inputs(plan, slice(start, start + local), rng)
+            torch.manual_seed(torch_seed(self.seed, epoch, step, part))  # CUDA generators too
+            if slices is None:
+                start = step * b + part * local
+                rng = augment_generator(self.seed, epoch, step, part)
+                inputs = self.batch_inputs(plan, slice(start, start + local), rng)
+            else:  # assembled elsewhere: go on from torch's CPU generator state it left
+                inputs = to_device(slices[micro].inputs, self.device, self.channels_last)
+                torch.set_rng_state(slices[micro].torch_state)
             last = micro == acc - 1
             syncing = last or not self.world.distributed
             with contextlib.nullcontext() if syncing else self.net.no_sync():  # type: ignore[operator]
@@ -401,15 +413,17 @@ class Trainer:
                 with self.reporter.task(f"epoch {epoch}/{settings.epochs}", steps) as bar:
                     bar.update(state.done)
                     try:
-                        while state.done < steps:
-                            values = self.step(state.plan, epoch, state.done)
-                            signum = stop.signum
-                            if self.world.distributed:  # every process stops at this step
-                                values, signum = self._agree(values, stop.signum, state.done)
-                            state.add(values)
-                            bar.update(state.done, info=f"loss {state.mean_loss:.4f}")
-                            if signum:
-                                raise TrainingInterrupted(signum)
+                        with self.epoch_inputs(state, steps) as inputs:
+                            while state.done < steps:
+                                slices = inputs.get(state.done)
+                                values = self.step(state.plan, epoch, state.done, slices)
+                                signum = stop.signum
+                                if self.world.distributed:  # every process stops at this step
+                                    values, signum = self._agree(values, stop.signum, state.done)
+                                state.add(values)
+                                bar.update(state.done, info=f"loss {state.mean_loss:.4f}")
+                                if signum:
+                                    raise TrainingInterrupted(signum)
                     except KeyboardInterrupt as exc:
                         self._stopped(exc, run_id, last, state.position())
                 seconds = state.elapsed
