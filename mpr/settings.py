@@ -56,7 +56,9 @@ class TrainSettings:
     augment: AugmentSettings = field(default_factory=AugmentSettings)
     validate: bool = True  # validation AR@1 after every epoch (val queries of the train split)
     max_steps_per_epoch: int = 0  # 0 = every training query once per epoch
-    workers: int = 0
+    # processes assembling the coming steps' tuples while a step runs (0 = in the training
+    # process); any value trains the same weights. 2 measured fastest on the quickstart (CPU)
+    workers: int = 2
     output: str = "runs"  # checkpoints go to <output>/<experiment>/<run id>/
     # several processes (torchrun, mpr train --nproc N; docs/distributed.md): batch_size is
     # the global batch, split over the processes and the accumulation steps
