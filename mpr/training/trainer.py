@@ -137,7 +137,7 @@ class Trainer:
         self.device, precision = run_device(spec.run)
         self.precision_choice = training_precision(self.device, precision)  # auto resolved once
         self.precision = self.precision_choice.precision
-        self.channels_last = use_channels_last(self.device)
+        self.channels_last = use_channels_last(self.device, self.precision)
         self.reporter = reporter or Reporter(quiet=True)
         self.eval_batch = int(spec.eval.batch_size)
         self.world = distributed.world()
@@ -145,7 +145,7 @@ class Trainer:
         _check_split(self.settings.batch_size, self.world.size, int(self.settings.accumulate))
 
         seed_everything(self.seed)
-        self.model = prepare_model(build_model(spec), self.device)
+        self.model = prepare_model(build_model(spec), self.device, self.precision)
         if trainable_parameters(self.model) == 0:
             raise NothingToTrain(
                 f"{spec.name}: the model has no trainable parameters (a non-learned "
