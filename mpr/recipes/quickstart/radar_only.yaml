@@ -7,4 +7,6 @@ branches:
   fusion: !delete
 descriptor: [radar]
 losses:
-  - {name: lazy_triplet, weight: 1.0, margin: 0.5}
+  - {name: triplet, weight: 1.0, margin: 0.5}
+train:
+  augment: {weather: []}  # fog changes only the LiDAR, which this model does not see
