@@ -45,7 +45,11 @@ def test_info_json_counts_roles_skips_and_positives(recipe_file: Path) -> None:
     assert [d["label"] for d in doc["datasets"]] == ["train", "T1", "far"]
     train = doc["datasets"][0]
     assert train["frames"] == {
-        "database": 10, "train_query": 10, "val_query": 2, "test_query": 7, "distinct": 29
+        "database": 10,
+        "train_query": 10,
+        "val_query": 2,
+        "test_query": 7,
+        "distinct": 29,
     }
     assert train["skipped"]["reasons"] == {"missing lidar file": 1}
     # frames 2 m apart, database every third frame: 9 m holds 2-3 database frames
@@ -107,3 +111,19 @@ def test_an_unreadable_frame_is_left_out_and_counted(recipe_file: Path) -> None:
     assert train["prepared"] == {"lidar": 1.0, "radar": 1.0}
     code, out = run("data", "info", str(recipe_file))
     assert "skipped 1 x unreadable frame" in out
+
+
+def test_prepare_json_reports_speed_and_stages(recipe_file: Path) -> None:
+    code, out = run("data", "prepare", str(recipe_file), "-w", "0", "--json")
+    assert code == 0, out
+    doc = json.loads(out)  # nothing but the document on stdout
+    assert doc["rendered"] == sum(d["rendered"] for d in doc["datasets"].values()) > 0
+    assert doc["frames_per_second"] > 0
+    for report in doc["datasets"].values():
+        stages = report["stages"]
+        assert {"load", "write", "render.lidar", "render.radar"} <= set(stages)
+        assert sum(s["share"] for s in stages.values()) == pytest.approx(1.0, abs=1e-3)
+        assert all(s["ms_per_frame"] >= 0 for s in stages.values())
+    code, out = run("data", "prepare", str(recipe_file), "-w", "0", "--json")
+    again = json.loads(out)
+    assert again["rendered"] == 0 and all(d["stages"] == {} for d in again["datasets"].values())

@@ -34,16 +34,21 @@ def _print_info(report: dict[str, Any]) -> None:
         f = d["frames"]
         table = Table(
             title=f"[bold cyan]{d['label']}[/] ({d['role']}): {d['dataset']}, split {d['split']}",
-            show_header=False, title_justify="left",
+            show_header=False,
+            title_justify="left",
         )
         table.add_column("what", style="dim")
         table.add_column("value")
         table.add_row("database", str(f["database"]))
-        table.add_row("train / val / test queries",
-                      f"{f['train_query']} / {f['val_query']} / {f['test_query']}")
+        table.add_row(
+            "train / val / test queries",
+            f"{f['train_query']} / {f['val_query']} / {f['test_query']}",
+        )
         table.add_row("skipped", str(d["skipped"]["count"]))
-        for role, name in (("train_query", "positives, train queries"),
-                           ("test_query", "positives, test queries")):
+        for role, name in (
+            ("train_query", "positives, train queries"),
+            ("test_query", "positives, test queries"),
+        ):
             table.add_row(f"{name} (min / median)", _positives(d, role))
         for sensor, info in d["sensors"].items():
             used = f" -> {', '.join(info['used_by'])}" if info["used_by"] else " (unused)"
@@ -96,6 +101,11 @@ def prepare(
         "--shard",
         help="I/N: prepare only frames I, I+N, ... so N jobs fill one cache together.",
     ),
+    as_json: bool = typer.Option(
+        False,
+        "--json",
+        help="Print each dataset's report (frames/s, seconds per stage) as JSON on stdout.",
+    ),
 ) -> None:
     """Render every representation of the recipe for every frame into the cache (resumable)."""
     from ..data.prepare import parse_shard
@@ -103,7 +113,10 @@ def prepare(
     from ..validate import load_spec
 
     part = parse_shard(shard) if shard is not None else None
-    run_prepare(load_spec(recipe, overrides, get_registries()), workers, quiet, part)
+    spec = load_spec(recipe, overrides, get_registries())
+    document = run_prepare(spec, workers, quiet or as_json, part, lines=not as_json)
+    if as_json:
+        write_json(document)
 
 
 def run_prepare(
@@ -111,8 +124,11 @@ def run_prepare(
     workers: int | None = None,
     quiet: bool = False,
     shard: tuple[int, int] | None = None,
-) -> None:
-    """Prepare every dataset of a resolved recipe, with progress bars and a summary line."""
+    lines: bool = True,
+) -> dict[str, Any]:
+    """Prepare every dataset of a resolved recipe, with progress bars and a summary line
+    (``lines``); returns ``{"datasets": {labels: report}, "rendered", "seconds",
+    "frames_per_second"}``."""
     from ..data.pipeline import open_recipe_datasets
 
     labels: dict[int, list[str]] = {}
@@ -122,6 +138,7 @@ def run_prepare(
         pipelines[id(pipe)] = pipe
     start = time.monotonic()
     rendered = 0
+    reports: dict[str, Any] = {}
     with Progress(*count_columns("frames"), console=console, disable=quiet, transient=False) as bar:
         for key, pipe in pipelines.items():
             name = ", ".join(labels[key])
@@ -132,6 +149,9 @@ def run_prepare(
                 shard=shard,
             )
             rendered += report.rendered
+            reports[name] = {"folder": str(pipe.folder), **report.as_dict()}
+            if not lines:
+                continue
             speed = (
                 f" ({report.frames_per_second:.1f} frames/s, {report.workers} workers)"
                 if report.rendered
@@ -150,8 +170,15 @@ def run_prepare(
             )
     seconds = time.monotonic() - start
     rate = rendered / seconds if seconds > 0 else 0.0
-    console.print(
-        f"prepared {len(pipelines)} dataset(s): {rendered} frames rendered in {seconds:.1f} s "
-        f"= {rate:.1f} frames/s",
-        highlight=False,
-    )
+    if lines:
+        console.print(
+            f"prepared {len(pipelines)} dataset(s): {rendered} frames rendered in "
+            f"{seconds:.1f} s = {rate:.1f} frames/s",
+            highlight=False,
+        )
+    return {
+        "datasets": reports,
+        "rendered": rendered,
+        "seconds": round(seconds, 3),
+        "frames_per_second": round(rate, 2),
+    }

@@ -63,6 +63,10 @@ class PrepareReport:
     unreadable: list[tuple[str, str, str]] = field(default_factory=list)
     seconds: float = 0.0
     workers: int = 0
+    #: seconds spent per stage, summed over the frames rendered now (in every worker): "load"
+    #: (read and decode the frame's files), "render.<sensor>" (project/resample), "write"
+    #: (encode and write the cache rows)
+    stage_seconds: dict[str, float] = field(default_factory=dict)
 
     @property
     def frames_per_second(self) -> float:
@@ -79,7 +83,22 @@ class PrepareReport:
             "seconds": round(self.seconds, 3),
             "frames_per_second": round(self.frames_per_second, 2),
             "workers": self.workers,
+            "stages": self.stages(),
             "entries": self.entries,
+        }
+
+    def stages(self) -> dict[str, dict[str, float]]:
+        """{stage: {"seconds": summed over workers, "ms_per_frame": ..., "share": of the
+        stages' total}} of the frames rendered now."""
+        total = sum(self.stage_seconds.values())
+        frames = max(self.rendered, 1)
+        return {
+            name: {
+                "seconds": round(sec, 4),
+                "ms_per_frame": round(1000.0 * sec / frames, 3),
+                "share": round(sec / total, 4) if total > 0 else 0.0,
+            }
+            for name, sec in self.stage_seconds.items()
         }
 
 
@@ -122,6 +141,7 @@ class _RowResult:
     stamps: list[Stamp]
     error: str = ""
     unreadable: tuple[str, str] | None = None
+    timings: dict[str, float] = field(default_factory=dict)  # seconds per stage
 
 
 def _render_row(row: int, job_ids: Sequence[int]) -> _RowResult:
@@ -129,23 +149,32 @@ def _render_row(row: int, job_ids: Sequence[int]) -> _RowResult:
     pipeline: DataPipeline = _STATE["pipeline"]
     jobs: list[_Job] = _STATE["jobs"]
     fid = pipeline.ids[row]
+    clock = time.perf_counter
+    timings: dict[str, float] = {}
+    t0 = clock()
     try:
         frame = pipeline.load_frame(fid)
     except DatasetError as exc:
         return _RowResult(row, job_ids, [], str(exc), (exc.path, exc.problem))
     except MprError as exc:
         return _RowResult(row, job_ids, [], str(exc))
+    timings["load"] = clock() - t0
     try:
         for j in job_ids:
             job = jobs[j]
+            t0 = clock()
             image = pipeline.render_sensor(job.sensor, frame)
+            t1 = clock()
             encoded = encode_image(image, job.entry.dtype, f"{job.entry.path} frame '{fid}'")
             job.entry.write_row(_STATE["fds"][j], _STATE["offsets"][j], row, encoded)
+            key = f"render.{job.sensor}"
+            timings[key] = timings.get(key, 0.0) + (t1 - t0)
+            timings["write"] = timings.get("write", 0.0) + (clock() - t1)
     except OSError:
         raise  # a full disk (``DiskFull`` is also an MprError) stops the prepare
     except MprError as exc:
         return _RowResult(row, job_ids, [], str(exc))
-    return _RowResult(row, job_ids, stamp_sources(frame.sources))
+    return _RowResult(row, job_ids, stamp_sources(frame.sources), timings=timings)
 
 
 def _start_method() -> str:
@@ -287,6 +316,8 @@ def _prepare_locked(
         else:
             journal.add(result.row, result.job_ids, result.stamps)
             report.rendered += 1
+            for stage, sec in result.timings.items():
+                report.stage_seconds[stage] = report.stage_seconds.get(stage, 0.0) + sec
         done += 1
         if progress is not None:
             progress(done, total)
