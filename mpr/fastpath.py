@@ -329,14 +329,17 @@ class InferenceModel:
         _, why = bf16_support(self.device)
         if cosine >= self.threshold:
             self.choice = PrecisionChoice(
-                "auto", "bf16",
+                "auto",
+                "bf16",
                 f"{why}; bf16 outputs match fp32 on the first batch (cosine {cosine:.6f} >= "
-                f"{self.threshold})", cosine,
+                f"{self.threshold})",
+                cosine,
             )
         else:
             self._fall_back(
                 f"{why}, but bf16 outputs differ from fp32 on the first batch (cosine "
-                f"{cosine:.6f} < {self.threshold})", cosine,
+                f"{cosine:.6f} < {self.threshold})",
+                cosine,
             )
 
     def _fall_back(self, reason: str, cosine: float | None = None) -> None:
@@ -377,3 +380,16 @@ def prepare_for_inference(
     if sample is not None:
         runner.prepare(sample)
     return runner
+
+
+def decide_auto_precision(
+    model: nn.Module, device: torch.device, sample: Inputs
+) -> PrecisionChoice:
+    """``precision: auto`` decided once on ``sample`` (a batch of up to ``CHECK_FRAMES``
+    frames), so that a whole evaluation or index is computed at one precision."""
+    from .devices import eval_mode
+
+    with eval_mode(model):
+        runner = prepare_for_inference(model, device, "auto", sample=sample)
+    assert runner.choice is not None
+    return runner.choice

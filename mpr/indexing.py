@@ -143,6 +143,7 @@ def describe_session(
     if chunk < 1:
         raise RecipeError(f"chunk must be at least 1, got {chunk}")
     total = len(session.frames)
+    precision = session_precision(model, session)
     for start in range(0, total, chunk):
         frames = session.frames[start : start + chunk]
 
@@ -156,10 +157,21 @@ def describe_session(
             [f.id for f in frames],
             batch_size,
             model.device,
-            model.precision,
+            precision,
             progress=tick,
         )
         yield frames, desc
+
+
+def session_precision(model: PlaceModel, session: Session) -> str:
+    """The precision of every chunk of ``session``: the model's, with ``auto`` decided once on
+    the session's first frames (so that no two chunks differ)."""
+    if model.precision != "auto" or not session.frames:
+        return "fp32" if model.precision == "auto" else model.precision
+    from .fastpath import CHECK_FRAMES, decide_auto_precision
+
+    sample = session.pipeline.images(session.ids[:CHECK_FRAMES])
+    return decide_auto_precision(model.network, model.device, sample).precision
 
 
 def build_database(

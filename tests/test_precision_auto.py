@@ -231,3 +231,37 @@ def test_training_auto_keeps_fp32_without_bf16_support(monkeypatch: pytest.Monke
     assert choice.reason.startswith("CPU has no AMX-BF16")
     assert training_precision(cpu, "bf16").precision == "bf16"
     assert training_precision(cpu, None).reason == "fp32 asked for"
+
+
+def test_an_index_decides_auto_once_for_all_its_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from mpr import fastpath, indexing, inference
+    from mpr.data.split import SplitFrame
+    from mpr.fastpath import PrecisionChoice
+
+    decided: list[int] = []
+    used: list[str] = []
+
+    def decide(model, device, sample):  # noqa: ANN001, ANN202
+        decided.append(len(sample["x"]))
+        return PrecisionChoice("auto", "bf16", "patched")
+
+    def describe(network, pipeline, ids, batch_size, device, precision, progress=None):  # noqa: ANN001, ANN202
+        used.append(precision)
+        return np.zeros((len(ids), 2), np.float32)
+
+    monkeypatch.setattr(fastpath, "decide_auto_precision", decide)
+    monkeypatch.setattr(inference, "compute_descriptors", describe)
+    frames = [SplitFrame(f"f{i}", float(i), 0.0) for i in range(10)]
+    pipeline = SimpleNamespace(images=lambda ids: {"x": np.zeros((len(ids), 1))})
+    session = indexing.Session("town", "database", pipeline, frames)  # type: ignore[arg-type]
+    model = SimpleNamespace(network=None, device="cpu", precision="auto")
+    chunks = list(indexing.describe_session(model, session, chunk=3))  # type: ignore[arg-type]
+    assert len(chunks) == 4 and decided == [fastpath.CHECK_FRAMES] and used == ["bf16"] * 4
+    model.precision = "fp32"
+    used.clear()
+    list(indexing.describe_session(model, session, chunk=5))  # type: ignore[arg-type]
+    assert used == ["fp32", "fp32"] and len(decided) == 1

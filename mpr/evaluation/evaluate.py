@@ -203,17 +203,13 @@ def auto_precision(model: Any, pipeline: Any, device: Any) -> PrecisionChoice:
     database and query descriptor is computed at the same precision. Under torchrun the main
     process decides for every process."""
     from .. import distributed
-    from ..devices import eval_mode
-    from ..fastpath import CHECK_FRAMES, PrecisionChoice, prepare_for_inference
+    from ..fastpath import CHECK_FRAMES, PrecisionChoice, decide_auto_precision
 
     ids = [f.id for f in pipeline.split.database[:CHECK_FRAMES]]
     if not ids:  # nothing to check on; the split is refused with its own error later
         choice = PrecisionChoice("auto", "fp32", "no database frame to check bf16 on")
     else:
-        with eval_mode(model):
-            runner = prepare_for_inference(model, device, "auto", sample=pipeline.images(ids))
-        assert runner.choice is not None
-        choice = runner.choice
+        choice = decide_auto_precision(model, device, pipeline.images(ids))
     return distributed.broadcast_object(choice, "sharing the precision choice")
 
 
