@@ -493,3 +493,19 @@ def test_bad_pose_record_of_a_sweep_names_the_table(
     with pytest.raises(DatasetError, match=f"record '{token}'") as info:
         make(tmp_path).load(scene.tokens[2])
     assert str(path) in str(info.value)
+
+
+def test_radar_filter_states_match_isin() -> None:
+    from mpr_nuscenes.sweeps import RadarFilter, _member
+
+    rng = np.random.default_rng(0)
+    for allowed in [(0,), tuple(range(7)), (3,), (), (5, 100)]:
+        for dtype in (np.int8, np.uint8, np.int64, np.float32):
+            values = rng.integers(-5, 120, 500).astype(dtype)
+            assert np.array_equal(_member(values, allowed), np.isin(values, allowed))
+    records = np.zeros(
+        4, dtype=[("invalid_state", "i1"), ("dyn_prop", "i1"), ("ambig_state", "i1")]
+    )
+    records["ambig_state"] = [3, 3, 2, 3]
+    records["dyn_prop"] = [0, 7, 0, 6]
+    assert RadarFilter().mask(records).tolist() == [True, False, False, True]

@@ -16,6 +16,7 @@ absent from the table.
 
 from __future__ import annotations
 
+import functools
 import os
 import stat
 from collections.abc import Sequence
@@ -81,10 +82,29 @@ class RadarFilter:
 
     def mask(self, records: np.ndarray) -> np.ndarray:
         return (
-            np.isin(records["invalid_state"], self.invalid_states)
-            & np.isin(records["dyn_prop"], self.dynprop_states)
-            & np.isin(records["ambig_state"], self.ambig_states)
+            _member(records["invalid_state"], self.invalid_states)
+            & _member(records["dyn_prop"], self.dynprop_states)
+            & _member(records["ambig_state"], self.ambig_states)
         )
+
+
+def _member(values: np.ndarray, allowed: tuple[int, ...]) -> np.ndarray:
+    """``np.isin(values, allowed)`` for small non-negative integer states, by table lookup
+    (one radar sweep is filtered by three of these; np.isin cost a fifth of loading a frame)."""
+    if values.dtype.kind not in "iub":
+        return np.isin(values, allowed)
+    table = _state_table(allowed)
+    ints = values.astype(np.int64, copy=False)
+    inside = (ints >= 0) & (ints < len(table))
+    return inside & table[np.where(inside, ints, 0)]
+
+
+@functools.lru_cache(maxsize=64)
+def _state_table(allowed: tuple[int, ...]) -> np.ndarray:
+    table = np.zeros(max((a for a in allowed if a >= 0), default=0) + 1, dtype=bool)
+    table[[a for a in allowed if a >= 0]] = True
+    table.setflags(write=False)
+    return table
 
 
 def pose_matrix(vt: VersionTables, sd: dict, inverse: bool = False) -> np.ndarray:
