@@ -77,3 +77,18 @@ def test_trained_fusion_model_clearly_beats_untrained(tmp_path: Path) -> None:
     result = run_quickstart(recipe, registries=get_registries(),
                             overrides=overrides(tmp_path, 8)[:-1], quiet=True, log=lambda _: None)
     assert result.ar1("fusion") > result.ar1("fusion (untrained)") + 20.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("recipe", ["lidar_only", "radar_only"])
+def test_single_sensor_models_do_not_collapse_on_another_town(
+    recipe: str, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    # version 0.1's LiDAR-only model collapsed on the seed-1 town (lazy triplet at its margin)
+    tmp = tmp_path_factory.getbasetemp() / "town-seed-1"
+    result = run_quickstart(
+        RECIPES / f"{recipe}.yaml", registries=get_registries(), seed=1,
+        overrides=[*overrides(tmp, 8)[:-1], f"train.output={tmp / recipe}"],
+        quiet=True, log=lambda _: None,
+    )  # fmt: skip
+    assert result.ar1(recipe) > result.ar1(f"{recipe} (untrained)") + 20.0
