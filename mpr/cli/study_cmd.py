@@ -17,7 +17,7 @@ from .common import SET_OPT, console, reports_errors
 def study(
     suite: str = typer.Argument(
         ..., metavar="SUITE",
-        help="A suite YAML file, or the name of a bundled suite (quickstart, methods).",
+        help="A suite YAML file, or a bundled suite (quickstart, quickstart_fusers, methods).",
     ),
     output: Path | None = typer.Option(
         None, "--output", "-o",
