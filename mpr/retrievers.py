@@ -14,6 +14,7 @@ import numpy as np
 
 from .errors import MprError
 from .registry import Registries
+from .settings import plain
 
 if TYPE_CHECKING:  # pragma: no cover
     from .evaluation.retrieval import Neighbours
@@ -92,7 +93,7 @@ def chosen_retriever(settings: EvalSettings) -> dict[str, Any]:
     """The retriever config a recipe's ``eval`` section chooses: ``eval.retriever``, else
     the FAISS retriever of ``eval.index``. ``mpr eval`` and ``PlaceDatabase`` both use it."""
     if settings.retriever is not None:
-        return dict(_plain(settings.retriever))
+        return dict(plain(settings.retriever))
     return retriever_config(settings.index)
 
 
@@ -101,12 +102,3 @@ def build_retriever(
 ) -> Any:
     """The retriever of ``config`` from the registries (``path`` is named in errors)."""
     return registries.retrievers.build(config, path=path)
-
-
-def _plain(value: Any) -> Any:
-    """A config as plain dicts and lists (JSON-writable)."""
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value

@@ -39,6 +39,7 @@ from urllib.parse import urlparse
 from .errors import MprError
 from .recipe import flatten as flatten_recipe
 from .safeio import file_lock, host, lock_timeout, pid_alive, process_started
+from .settings import plain
 from .signals import Terminated, raise_on_sigterm, restore_sigterm  # noqa: F401 (Terminated: API)
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -397,16 +398,7 @@ class Tracker:
         client = self._require()
         if client is None:
             return
-        client.log_dict(self.run_id, _plain(data), artifact_file)
-
-
-def _plain(value: Any) -> Any:
-    """Mappings and sequences as dicts and lists (for YAML/JSON dumping)."""
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
+        client.log_dict(self.run_id, plain(data), artifact_file)
 
 
 # -- runs left RUNNING by a process that was killed ---------------------------------------------
