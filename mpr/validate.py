@@ -311,23 +311,8 @@ class SpecBuilder:
                     self.add(f"train.{key}", f"must be a positive integer, got {value!r}")
         evaluation = self.settings("eval", EvalSettings)
         tracking = self.settings("tracking", TrackingSettings)
-        augs: list[Component | None] = []
-        raw_augs = (self.data.get("eval") or {}).get("query_augmentations") or []
-        if isinstance(raw_augs, list):
-            for i, aug in enumerate(raw_augs):
-                augs.append(self.check_component(
-                    f"eval.query_augmentations.{i}", aug, self.reg.augmentations
-                ))
-        train_weather: list[Component | None] = []
-        raw_augment = (self.data.get("train") or {}).get("augment") if isinstance(
-            self.data.get("train"), dict
-        ) else None
-        raw_weather = raw_augment.get("weather") if isinstance(raw_augment, dict) else None
-        if isinstance(raw_weather, list):
-            for i, aug in enumerate(raw_weather):
-                train_weather.append(self.check_component(
-                    f"train.augment.weather.{i}", aug, self.reg.augmentations
-                ))
+        query_augmentations = self.augmentation_list("eval.query_augmentations")
+        train_weather = self.augmentation_list("train.augment.weather")
         raw_retriever = (self.data.get("eval") or {}).get("retriever")
         retriever = None
         if raw_retriever is not None:
@@ -339,14 +324,10 @@ class SpecBuilder:
             return None
         assert run is not None and evaluation is not None
         if train is not None and train_weather:
-            augment = dataclasses.replace(
-                train.augment, weather=tuple(a for a in train_weather if a is not None)
-            )
+            augment = dataclasses.replace(train.augment, weather=train_weather)
             train = dataclasses.replace(train, augment=augment)
         evaluation = dataclasses.replace(
-            evaluation,
-            query_augmentations=tuple(a for a in augs if a is not None),
-            retriever=retriever,
+            evaluation, query_augmentations=query_augmentations, retriever=retriever
         )
         return RunSpec(
             sensors=sensor_specs,
@@ -363,6 +344,21 @@ class SpecBuilder:
             path=self.recipe.path,
             given=_given_keys(self.data),
         )
+
+    def augmentation_list(self, path: str) -> tuple[Component, ...]:
+        """The augmentation configs listed at the dotted ``path`` (e.g.
+        ``train.augment.weather``), each checked against the augmentations registry (a problem
+        is recorded per entry; entries with problems are left out)."""
+        raw: Any = self.data
+        for key in path.split("."):
+            raw = raw.get(key) if isinstance(raw, dict) else None
+        if not isinstance(raw, list):
+            return ()
+        checked = [
+            self.check_component(f"{path}.{i}", aug, self.reg.augmentations)
+            for i, aug in enumerate(raw)
+        ]
+        return tuple(c for c in checked if c is not None)
 
     def check_run(self) -> RunSettings | None:
         before = len(self.problems)
