@@ -16,4 +16,4 @@ branches:
     aggregator: {name: netvlad, clusters: 16, dim: 128}
 descriptor: [lidar]
 losses:
-  - {name: lazy_triplet, weight: 1.0, margin: 0.5}
+  - {name: triplet, weight: 1.0, margin: 0.5}

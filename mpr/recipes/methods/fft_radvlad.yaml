@@ -1,7 +1,7 @@
 # FFT-RadVLAD (Gadd and Newman, 2024) on the quickstart town: per azimuth, the magnitude of the
 # range profile's Fourier transform (128 bins over 60 m -> 65 channels); NetVLAD over the
 # azimuths, so a turn of the sensor leaves the descriptor unchanged. The VLAD is learned here
-# (NetVLAD, lazy triplet), as the quickstart's other models.
+# (NetVLAD, triplet loss averaged over the negatives), as the quickstart's other models.
 extends: quickstart/fusion
 name: fft-radvlad
 sensors:
@@ -16,4 +16,6 @@ branches:
     aggregator: {name: netvlad, clusters: 16, dim: 128}
 descriptor: [radar]
 losses:
-  - {name: lazy_triplet, weight: 1.0, margin: 0.5}
+  - {name: triplet, weight: 1.0, margin: 0.5}
+train:
+  augment: {weather: []}  # fog changes only the LiDAR, which this model does not see

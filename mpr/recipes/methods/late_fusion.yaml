@@ -12,4 +12,4 @@ branches:
     aggregator: {name: netvlad, clusters: 8, dim: 128}
 descriptor: [lidar, radar]
 losses:
-  - {name: lazy_triplet, weight: 1.0, margin: 0.5}
+  - {name: triplet, weight: 1.0, margin: 0.5}
