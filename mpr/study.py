@@ -34,7 +34,7 @@ TABLES = ("ablation", "modality", "fog", "rotation", "methods")
 CONDITION_KINDS = ("clear", "fog", "rain", "snow", "rotate")
 SUITE_KEYS = ("name", "description", "recipes", "seeds", "conditions", "set", "tables",
               "synthesize")
-RECIPE_KEYS = ("recipe", "label", "row", "group", "set")
+RECIPE_KEYS = ("recipe", "label", "row", "group", "set", "untrained")
 #: Weather settings a bare ``rain`` / ``snow`` condition gets (the plugin's default rate is 0).
 DEFAULT_WEATHER: dict[str, dict[str, Any]] = {
     "fog": {"visibility": 50.0},
@@ -72,12 +72,17 @@ class Condition:
 
 @dataclass(frozen=True)
 class SuiteRecipe:
-    """One recipe of a suite: its file or name, a unique label, its table row, overrides."""
+    """One recipe of a suite: its file or name, a unique label, its table row, overrides.
+
+    ``untrained`` rows evaluate the model as built (random weights from the seed): the
+    baseline a trained model must beat by a wide margin to count as not collapsed.
+    """
 
     recipe: str
     label: str
     row: str
     values: Mapping[str, Any] = field(default_factory=dict)
+    untrained: bool = False
 
 
 @dataclass(frozen=True)
@@ -201,7 +206,11 @@ def _recipes(value: Any, where: str) -> tuple[SuiteRecipe, ...]:
         recipe = str(item["recipe"])
         label = str(item.get("label") or Path(recipe).with_suffix("").name)
         row = str(item.get("row") or item.get("group") or label)
-        out.append(SuiteRecipe(recipe, label, row, _mapping(item.get("set"), where, f"{at}.set")))
+        untrained = item.get("untrained", False)
+        if not isinstance(untrained, bool):
+            raise _fail(where, f"{at}.untrained must be true or false, not {untrained!r}")
+        out.append(SuiteRecipe(recipe, label, row, _mapping(item.get("set"), where, f"{at}.set"),
+                               untrained))
     labels = [r.label for r in out]
     twice = sorted({x for x in labels if labels.count(x) > 1})
     if twice:
@@ -495,7 +504,12 @@ def run_study(
         if prepare is not None and item.label not in prepared:
             prepare(spec)
             prepared.add(item.label)
-        if done is None:
+        if done is None and item.untrained:
+            log(f"{step}: untrained row; evaluating the model as built")
+            done = {"trained": False, "checkpoint": None, "run_id": None}
+            state.trainings[key] = {**done, "fingerprint": digest}
+            state.save()
+        elif done is None:
             done = _train_one(spec, step, key, state, train_fn, quiet, log)
             state.trainings[key] = {**done, "fingerprint": digest}
             state.started.pop(key, None)

@@ -190,6 +190,30 @@ def test_a_mini_suite_runs_end_to_end_and_resumes(town: Path, tmp_path: Path) ->
     assert (docs / "results.csv").read_text() == (out / "results.csv").read_text()
 
 
+def test_an_untrained_row_is_evaluated_as_built_and_never_trained(town: Path,
+                                                                  tmp_path: Path) -> None:
+    data = yaml.safe_load(_suite_file(tmp_path, town).read_text())
+    data["recipes"] = [{**data["recipes"][0], "label": "lidar_untrained", "untrained": True}]
+    data["conditions"] = ["clear"]
+    suite = parse_suite(data, tmp_path / "mini.yaml")
+    assert suite.recipes[0].untrained
+
+    def no_training(spec: Any, quiet: bool) -> Any:
+        raise AssertionError("an untrained row must not be trained")
+
+    lines: list[str] = []
+    result = run_study(suite, tmp_path / "study", registries=get_registries(), quiet=True,
+                       log=lines.append, train_fn=no_training)
+    assert any("untrained row; evaluating the model as built" in line for line in lines)
+    ar1 = [r for r in result.rows if r["metric"] == "ar1"]
+    assert [(r["recipe"], r["condition"]) for r in ar1] == [("lidar_untrained", "clear")]
+    assert 0.0 <= float(ar1[0]["value"]) <= 100.0
+    # run again: the row is done, nothing is evaluated again
+    again = run_study(suite, tmp_path / "study", registries=get_registries(), quiet=True,
+                      log=lines.append, train_fn=no_training)
+    assert again.skipped == ["lidar_untrained/seed0"]
+
+
 def test_the_bundled_suites_load() -> None:
     assert {"quickstart", "methods"} <= set(suite_names())
     quick = load_suite("quickstart")
@@ -200,6 +224,20 @@ def test_the_bundled_suites_load() -> None:
     methods = load_suite("methods")
     names = {r.recipe for r in methods.recipes}
     assert "methods/scan_context" in names and "methods/autoplace_nuscenes" not in names
+    study = load_suite("study")
+    assert study.synthesize == {"preset": "study", "seed": 0} and study.seeds == (0, 1, 2)
+    assert [r.label for r in study.recipes if r.untrained] == [
+        "lidar_only_untrained", "radar_only_untrained", "lrfusionpr_untrained"]
+
+
+@pytest.mark.parametrize("name", suite_names())
+def test_every_recipe_of_a_bundled_suite_resolves(name: str) -> None:
+    from mpr.study import study_spec
+
+    suite = load_suite(name)
+    for item in suite.recipes:
+        spec = study_spec(suite, item, suite.seeds[0], get_registries())
+        assert spec.tracking.experiment == suite.name
 
 
 @pytest.mark.parametrize(("data", "message"), [
@@ -209,6 +247,8 @@ def test_the_bundled_suites_load() -> None:
     ({"name": "x", "recipes": [{"recipe": "a", "lable": "b"}]},
      r"recipes\[0\]: unknown key 'lable' \(valid: recipe, label"),
     ({"name": "x", "recipes": ["q/a", "r/a"]}, r"label 'a' is used twice"),
+    ({"name": "x", "recipes": [{"recipe": "a", "untrained": "yes"}]},
+     r"recipes\[0\]\.untrained must be true or false, not 'yes'"),
     ({"name": "x", "recipes": ["a"], "seeds": ["one"]}, r"'seeds' must be a non-empty list"),
     ({"name": "x", "recipes": ["a"], "conditions": ["hail"]},
      r"conditions\[0\]: unknown condition 'hail' \(valid: clear, fog, rain, snow, rotate\)"),

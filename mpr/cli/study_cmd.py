@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 
+from ..study import suite_names
 from .apps import app
 from .common import SET_OPT, console, reports_errors
 
@@ -17,7 +18,7 @@ from .common import SET_OPT, console, reports_errors
 def study(
     suite: str = typer.Argument(
         ..., metavar="SUITE",
-        help="A suite YAML file, or a bundled suite (quickstart, quickstart_fusers, methods).",
+        help=f"A suite YAML file, or a bundled suite ({', '.join(suite_names())}).",
     ),
     output: Path | None = typer.Option(
         None, "--output", "-o",

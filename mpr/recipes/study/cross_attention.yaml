@@ -1,0 +1,9 @@
+# Study ablation row "+ polar cross-attention": LiDAR and radar fused by polar cross-attention,
+# no radar distillation branch (the descriptor is the fusion branch's alone).
+extends: study/lrfusionpr
+name: study-cross-attention
+branches:
+  radar: !delete
+descriptor: [fusion]
+losses:
+  - {name: triplet, weight: 1.0, margin: 0.5}

@@ -1,0 +1,24 @@
+# The study town's LRFusionPR: the quickstart model (LiDAR + scanning radar, polar
+# cross-attention, NetVLAD, radar distillation branch with the structure-aware loss) trained
+# on the town written by `mpr data synth data/study --preset study --format mulran`: a 2.5 km
+# route through 6 x 4 blocks at the real sensors' densities (Ouster 64 x 1024, Navtech 3360
+# range bins). The full architecture row of the study suite (`mpr study study`); the other rows
+# extend this recipe and remove one component each.
+extends: quickstart/fusion
+name: study-lrfusionpr
+data:
+  cache: data/study/.mpr-cache
+  train:
+    # the last 15 % of Sim02 are validation queries (validation AR@1 per epoch, best.pt)
+    {name: mulran, root: data/study, split: generic, part: train, test_centres: [],
+     database_sequences: [Sim01], query_sequences: [Sim02], val_fraction: 0.15}
+  test:
+    # Sim03 (two days later, both lanes, part of the route backwards) and Sim04 (a day after
+    # that) are queried against Sim01 as one split
+    town:
+      {name: mulran, root: data/study, split: generic, part: test, test_centres: [],
+       database_sequences: [Sim01], query_sequences: [Sim03, Sim04]}
+# About 3.5 times the quickstart's training tuples per epoch: half the epochs.
+train:
+  epochs: 4
+  scheduler: {step_size: 2, gamma: 0.5}
