@@ -230,6 +230,29 @@ def test_the_bundled_suites_load() -> None:
         "lidar_only_untrained", "radar_only_untrained", "lrfusionpr_untrained"]
 
 
+@pytest.mark.parametrize(("name", "splits"), [
+    ("methods_nuscenes", {"BS", "SON", "SQ"}),
+    ("methods_mulran", {"Sejong", "Riverside", "DCC", "Oxford-Rain", "Bor-Snow", "Bor-Rain"}),
+])
+def test_a_real_dataset_suite_trains_and_tests_every_method_on_the_same_splits(
+        name: str, splits: set[str]) -> None:
+    from mpr.study import modality, study_spec
+
+    suite = load_suite(name)
+    specs = {i.label: study_spec(suite, i, 0, get_registries()) for i in suite.recipes}
+    for label, spec in specs.items():
+        assert set(spec.data.test) == splits, label
+        assert spec.data.train is not None and spec.data.train["name"] in ("nuscenes", "mulran")
+        assert not spec.train.augment.weather, label
+    assert modality(specs["lrfusionpr"]) == "LR"
+    for label, mod, sensor in (("lrfusionpr_l", "L", "lidar"), ("lrfusionpr_r", "R", "radar")):
+        assert modality(specs[label]) == mod and specs[label].descriptor == (sensor,)
+    # the one-modality rows keep the dataset recipe's representation of the other sensor
+    full, lidar_only = specs["lrfusionpr"], specs["lrfusionpr_l"]
+    assert (lidar_only.sensors["lidar"].representation
+            == full.sensors["lidar"].representation)
+
+
 @pytest.mark.parametrize("name", suite_names())
 def test_every_recipe_of_a_bundled_suite_resolves(name: str) -> None:
     from mpr.study import study_spec
