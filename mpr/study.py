@@ -341,6 +341,12 @@ class StudyState:
 # ---- running -------------------------------------------------------------------------------
 
 
+def study_plan(suite: Suite) -> list[tuple[SuiteRecipe, int]]:
+    """The (recipe, seed) runs in order, seed by seed: a study stopped part-way has every row
+    of the suite for its first seeds."""
+    return [(item, seed) for seed in suite.seeds for item in suite.recipes]
+
+
 def run_key(label: str, seed: int) -> str:
     return f"{label}/seed{seed}"
 
@@ -477,7 +483,7 @@ def run_study(
 
     output.mkdir(parents=True, exist_ok=True)
     state = StudyState.open(output, suite.name)
-    plan = [(item, seed) for item in suite.recipes for seed in suite.seeds]
+    plan = study_plan(suite)
     specs = {run_key(i.label, s): study_spec(suite, i, s, registries) for i, s in plan}
     _synthesize(suite, specs.values(), registries, log)
     prepared: set[str] = set()

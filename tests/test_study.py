@@ -22,6 +22,7 @@ from mpr.study import (
     load_suite,
     parse_suite,
     run_study,
+    study_plan,
     suite_names,
 )
 
@@ -286,6 +287,12 @@ def test_every_recipe_of_a_bundled_suite_resolves(name: str) -> None:
 def test_a_bad_suite_names_the_key_and_the_valid_values(data: dict, message: str) -> None:
     with pytest.raises(SuiteError, match=message):
         parse_suite(data, Path("suite.yaml"))
+
+
+def test_a_study_runs_seed_by_seed() -> None:
+    suite = parse_suite({"name": "x", "recipes": ["q/a", "q/b"], "seeds": [3, 4]})
+    assert [(i.label, s) for i, s in study_plan(suite)] == [("a", 3), ("b", 3), ("a", 4),
+                                                             ("b", 4)]
 
 
 def test_weather_conditions_get_the_plugins_settings() -> None:
