@@ -480,6 +480,7 @@ def run_study(
     """Train and evaluate every (recipe, seed) of ``suite`` not yet done in ``output``."""
     from .study_report import render, write_csv
     from .tracking import resolve_uri
+    from .views import remembered_views
 
     output.mkdir(parents=True, exist_ok=True)
     state = StudyState.open(output, suite.name)
@@ -491,66 +492,69 @@ def run_study(
     rotate, weather = _weather_arguments(suite)
     condition_keys = [c.key for c in suite.conditions]
     total = len(plan)
-    for n, (item, seed) in enumerate(plan, 1):
-        key = run_key(item.label, seed)
-        spec = specs[key]
-        step = f"[{n}/{total}] {item.label} seed {seed}"
-        digest = fingerprint(spec)
-        tags = {"mpr.study.suite": suite.name, "mpr.study.recipe": item.label,
-                "mpr.study.seed": str(seed)}
-        done = state.trainings.get(key)
-        if done and done.get("fingerprint") != digest:
-            log(f"{step}: the recipe changed since it was trained; training it again")
-            state.evaluations.pop(key, None)
-            done = None
-        if done and done.get("checkpoint") and not Path(done["checkpoint"]).exists():
-            log(f"{step}: checkpoint {done['checkpoint']} is gone; training again")
-            state.evaluations.pop(key, None)
-            done = None
-        if prepare is not None and item.label not in prepared:
-            prepare(spec)
-            prepared.add(item.label)
-        if done is None and item.untrained:
-            log(f"{step}: untrained row; evaluating the model as built")
-            done = {"trained": False, "checkpoint": None, "run_id": None}
-            state.trainings[key] = {**done, "fingerprint": digest}
+    # the recipes of one seed that read the same representations render each weather
+    # query once
+    with remembered_views():
+        for n, (item, seed) in enumerate(plan, 1):
+            key = run_key(item.label, seed)
+            spec = specs[key]
+            step = f"[{n}/{total}] {item.label} seed {seed}"
+            digest = fingerprint(spec)
+            tags = {"mpr.study.suite": suite.name, "mpr.study.recipe": item.label,
+                    "mpr.study.seed": str(seed)}
+            done = state.trainings.get(key)
+            if done and done.get("fingerprint") != digest:
+                log(f"{step}: the recipe changed since it was trained; training it again")
+                state.evaluations.pop(key, None)
+                done = None
+            if done and done.get("checkpoint") and not Path(done["checkpoint"]).exists():
+                log(f"{step}: checkpoint {done['checkpoint']} is gone; training again")
+                state.evaluations.pop(key, None)
+                done = None
+            if prepare is not None and item.label not in prepared:
+                prepare(spec)
+                prepared.add(item.label)
+            if done is None and item.untrained:
+                log(f"{step}: untrained row; evaluating the model as built")
+                done = {"trained": False, "checkpoint": None, "run_id": None}
+                state.trainings[key] = {**done, "fingerprint": digest}
+                state.save()
+            elif done is None:
+                done = _train_one(spec, step, key, state, train_fn, quiet, log)
+                state.trainings[key] = {**done, "fingerprint": digest}
+                state.started.pop(key, None)
+                state.save()
+                if done["trained"]:
+                    result.trained.append(key)
+                _tag(spec, done.get("run_id"), tags)
+            else:
+                log(f"{step}: trained before ({done['checkpoint']}); skipping training"
+                    if done.get("checkpoint") else f"{step}: not trainable; evaluating it as built")
+            evaluated = state.evaluations.get(key)
+            if evaluated and evaluated.get("conditions") == condition_keys:
+                log(f"{step}: evaluated before; skipping evaluation")
+                result.skipped.append(key)
+                continue
+            start = time.monotonic()
+            log(f"{step}: evaluating under {len(condition_keys)} conditions "
+                   f"({', '.join(condition_keys)})")
+            kw: dict[str, Any] = {"rotate": rotate, "weather": weather}
+            if done.get("checkpoint"):
+                kw.update(checkpoint=done["checkpoint"], run_id=done.get("run_id"))
+            with (eval_progress() if eval_progress else contextlib.nullcontext(None)) as bars:
+                report = evaluate_fn(spec, progress=bars, **kw)
+            for note in report.notes:
+                log(f"{step}: note: {note}")
+            run_id = done.get("run_id") or report.run_id
+            if not done.get("checkpoint"):
+                _tag(spec, report.run_id, tags)
+            rows = _eval_rows(suite, item, spec, seed, run_id, report)
+            state.evaluations[key] = {"conditions": condition_keys, "run_id": run_id, "rows": rows}
             state.save()
-        elif done is None:
-            done = _train_one(spec, step, key, state, train_fn, quiet, log)
-            state.trainings[key] = {**done, "fingerprint": digest}
-            state.started.pop(key, None)
-            state.save()
-            if done["trained"]:
-                result.trained.append(key)
-            _tag(spec, done.get("run_id"), tags)
-        else:
-            log(f"{step}: trained before ({done['checkpoint']}); skipping training"
-                if done.get("checkpoint") else f"{step}: not trainable; evaluating it as built")
-        evaluated = state.evaluations.get(key)
-        if evaluated and evaluated.get("conditions") == condition_keys:
-            log(f"{step}: evaluated before; skipping evaluation")
-            result.skipped.append(key)
-            continue
-        start = time.monotonic()
-        log(f"{step}: evaluating under {len(condition_keys)} conditions "
-               f"({', '.join(condition_keys)})")
-        kw: dict[str, Any] = {"rotate": rotate, "weather": weather}
-        if done.get("checkpoint"):
-            kw.update(checkpoint=done["checkpoint"], run_id=done.get("run_id"))
-        with (eval_progress() if eval_progress else contextlib.nullcontext(None)) as bars:
-            report = evaluate_fn(spec, progress=bars, **kw)
-        for note in report.notes:
-            log(f"{step}: note: {note}")
-        run_id = done.get("run_id") or report.run_id
-        if not done.get("checkpoint"):
-            _tag(spec, report.run_id, tags)
-        rows = _eval_rows(suite, item, spec, seed, run_id, report)
-        state.evaluations[key] = {"conditions": condition_keys, "run_id": run_id, "rows": rows}
-        state.save()
-        write_csv(output / RESULTS_FILE, state.rows())
-        ar1 = next((r["value"] for r in rows if r["metric"] == "ar1"), float("nan"))
-        log(f"{step}: evaluated in {time.monotonic() - start:.0f} s "
-               f"(clear AR@1 {ar1:.2f} on {report.splits[0]})")
+            write_csv(output / RESULTS_FILE, state.rows())
+            ar1 = next((r["value"] for r in rows if r["metric"] == "ar1"), float("nan"))
+            log(f"{step}: evaluated in {time.monotonic() - start:.0f} s "
+                   f"(clear AR@1 {ar1:.2f} on {report.splits[0]})")
     result.rows = state.rows()
     write_csv(output / RESULTS_FILE, result.rows)
     result.files = [output / RESULTS_FILE, *render(result.rows, output, suite.tables, suite.name)]

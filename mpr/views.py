@@ -14,9 +14,11 @@ the changed frame (and sensors with a step are then turned on the image).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import zlib
-from collections.abc import Mapping, Sequence
+from collections import OrderedDict
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -198,15 +200,78 @@ class Renderer:
         return out
 
 
+class RenderedViews:
+    """A bounded, least-recently-used memo of frames rendered under a view, in memory.
+
+    Evaluations that read the same prepared dataset with the same representations, views and
+    seed (a study's recipes with one seed) render each weather query once. The key holds the
+    view's key, the seed, the frame id and every rendered sensor's cache entry (dataset and
+    representation settings), so a hit is the image that would have been rendered.
+    """
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = int(max_bytes)
+        self.bytes = 0
+        self.hits = 0
+        self.misses = 0
+        self._images: OrderedDict[tuple, dict[str, np.ndarray]] = OrderedDict()
+
+    def get(self, key: tuple) -> dict[str, np.ndarray] | None:
+        found = self._images.get(key)
+        if found is None:
+            self.misses += 1
+            return None
+        self._images.move_to_end(key)
+        self.hits += 1
+        return found
+
+    def put(self, key: tuple, images: dict[str, np.ndarray]) -> None:
+        size = sum(int(v.nbytes) for v in images.values())
+        if size > self.max_bytes or key in self._images:
+            return
+        self._images[key] = images
+        self.bytes += size
+        while self.bytes > self.max_bytes:
+            _, old = self._images.popitem(last=False)
+            self.bytes -= sum(int(v.nbytes) for v in old.values())
+
+
+_ACTIVE_MEMO: list[RenderedViews] = []
+
+
+@contextlib.contextmanager
+def remembered_views(max_bytes: int = 3 << 30) -> Iterator[RenderedViews]:
+    """Within the block, :class:`ViewImages` given a ``memo_key`` share rendered frames."""
+    memo = RenderedViews(max_bytes)
+    _ACTIVE_MEMO.append(memo)
+    try:
+        yield memo
+    finally:
+        _ACTIVE_MEMO.remove(memo)
+
+
 class ViewImages:
     """An image source (``images(ids)``) serving a pipeline's frames under one view; the
-    augmentations of frame ``id`` draw from ``frame_rng(seed, id)``."""
+    augmentations of frame ``id`` draw from ``frame_rng(seed, id)``.
 
-    def __init__(self, pipeline: Any, view: View, seed: int = 0) -> None:
+    ``memo_key`` names the view (e.g. its augmentation configs); with one, frames rendered
+    from raw data are remembered inside :func:`remembered_views`.
+    """
+
+    def __init__(self, pipeline: Any, view: View, seed: int = 0,
+                 memo_key: str | None = None) -> None:
         self.pipeline = pipeline
         self.view = view
         self.seed = seed
+        self.memo_key = memo_key
         self.renderer: Renderer = pipeline.renderer
+
+    def _memo(self) -> tuple[RenderedViews, tuple] | None:
+        entry_path = getattr(self.pipeline, "entry_path", None)
+        if not _ACTIVE_MEMO or self.memo_key is None or entry_path is None:
+            return None
+        sensors = tuple((s, str(entry_path(s))) for s in sorted(self.renderer.representations))
+        return _ACTIVE_MEMO[-1], (self.memo_key, self.seed, sensors)
 
     def images(self, ids: Sequence[str]) -> dict[str, np.ndarray]:
         """{sensor: float32 B x C x H x W} of the frames ``ids`` under the view."""
@@ -220,11 +285,20 @@ class ViewImages:
         raw = renderer.raw_sensors(view)
         reps = renderer.representations
         out = {s: np.empty((len(ids), *rep.output_shape), np.float32) for s, rep in reps.items()}
-        plain = self.pipeline.images(ids) if len(raw) < len(reps) else None
-        for k, fid in enumerate(ids):
-            images = {s: np.asarray(v[k]) for s, v in plain.items()} if plain is not None else None
+        memo = self._memo()
+        found = {k: memo[0].get((*memo[1], fid)) for k, fid in enumerate(ids)} if memo else {}
+        todo = [k for k in range(len(ids)) if found.get(k) is None]
+        plain = (self.pipeline.images([ids[k] for k in todo])
+                 if todo and len(raw) < len(reps) else None)
+        for n, k in enumerate(todo):
+            fid = ids[k]
+            images = {s: np.asarray(v[n]) for s, v in plain.items()} if plain is not None else None
             frame = self.pipeline.load_frame(fid)
             rendered = renderer.render_view(frame, view, images, frame_rng(self.seed, fid))
+            if memo:
+                memo[0].put((*memo[1], fid), {s: np.array(v) for s, v in rendered.items()})
+            found[k] = rendered
+        for k, rendered in found.items():
             for sensor, image in rendered.items():
                 out[sensor][k] = image
         return out

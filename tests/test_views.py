@@ -21,6 +21,7 @@ from mpr.views import (
     ViewImages,
     common_rotation_step,
     frame_rng,
+    remembered_views,
 )
 
 TURN = 2 * math.pi
@@ -170,6 +171,57 @@ def test_view_images_batch_matches_single_frames() -> None:
             single = source.renderer.render_view(frame(fid), view, None, frame_rng(5, fid))
             for s in ("polar", "grid"):
                 np.testing.assert_array_equal(batch[s][k], single[s])
+
+
+def test_remembered_views_render_each_weather_query_once_per_seed_and_entries() -> None:
+    loads: list[str] = []
+
+    class Source:
+        renderer = renderer()
+
+        def __init__(self, entry: str = "cache/x") -> None:
+            self.entry = entry
+
+        def entry_path(self, sensor: str) -> str:
+            return f"{self.entry}/{sensor}"
+
+        def images(self, ids):
+            return {s: np.stack([self.renderer.render(s, frame(i)) for i in ids])
+                    for s in ("polar", "grid")}
+
+        def load_frame(self, fid: str) -> Frame:
+            loads.append(fid)
+            return frame(fid)
+
+    view = View(augmentations=(Drop(),))
+    plain = ViewImages(Source(), view, seed=5).images(["a", "b"])
+    with remembered_views() as memo:
+        first = ViewImages(Source(), view, seed=5, memo_key="drop").images(["a", "b"])
+        loads.clear()
+        again = ViewImages(Source(), view, seed=5, memo_key="drop").images(["b", "a", "c"])
+        assert loads == ["c"] and memo.hits == 2
+        for s in ("polar", "grid"):
+            np.testing.assert_array_equal(first[s], plain[s])
+            np.testing.assert_array_equal(again[s][:2], plain[s][::-1])
+        # another seed, view key or prepared entry (representation) is rendered again
+        loads.clear()
+        ViewImages(Source(), view, seed=6, memo_key="drop").images(["a"])
+        ViewImages(Source(), view, seed=5, memo_key="other").images(["a"])
+        ViewImages(Source("cache/y"), view, seed=5, memo_key="drop").images(["a"])
+        assert loads == ["a", "a", "a"]
+    # outside the block, nothing is remembered
+    loads.clear()
+    ViewImages(Source(), view, seed=5, memo_key="drop").images(["a"])
+    assert loads == ["a"]
+
+
+def test_remembered_views_stay_within_their_byte_budget() -> None:
+    from mpr.views import RenderedViews
+
+    memo = RenderedViews(max_bytes=100)
+    for k in range(5):
+        memo.put(("k", k), {"s": np.zeros(10, np.float32)})  # 40 bytes each
+    assert memo.bytes <= 100 and memo.get(("k", 0)) is None and memo.get(("k", 4)) is not None
 
 
 def test_rotate_zero_does_not_repeat_the_clear_row() -> None:

@@ -28,7 +28,7 @@ from .loading import load_model
 from .metrics import evaluate_matches, percent_n
 from .outputs import OutputFolder, save_outputs, write_results
 from .results import EvalReport, VariantResult
-from .variants import QueryVariant, plan_variants, variant_view
+from .variants import QueryVariant, plan_variants, variant_memo_key, variant_view
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..fastpath import PrecisionChoice
@@ -263,7 +263,8 @@ def _evaluate_split(
         db_desc = descriptors(pipeline, db_ids, f"database{suffix}", prec)
         for variant in variants if prec == precisions[0] else variants[:1]:
             view = variant_view(variant, spec.registries)
-            source = ViewImages(pipeline, view, int(spec.run.seed))
+            source = ViewImages(pipeline, view, int(spec.run.seed),
+                                memo_key=variant_memo_key(variant))
             what = "queries" if variant.clear else f"queries {variant.label}"
             q_desc = descriptors(source, q_ids, what + suffix, prec)
             found = retriever.search(db_desc, q_desc, k)

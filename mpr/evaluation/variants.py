@@ -77,6 +77,15 @@ def variant_key(config: Mapping[str, Any]) -> str:
     return re.sub(r"[^A-Za-z0-9_]+", "_", "_".join(parts)).strip("_")
 
 
+def variant_memo_key(variant: QueryVariant) -> str:
+    """What a query rendered under ``variant`` depends on besides the frame, the seed and the
+    representations: the angle and the augmentation configs."""
+    import json
+
+    return json.dumps({"angle": variant.angle, "augmentations": variant.augmentations},
+                      sort_keys=True, default=str)
+
+
 def weather_variant(config: Mapping[str, Any]) -> QueryVariant:
     settings = ", ".join(f"{k}={v}" for k, v in config.items() if k != "name")
     label = f"{config['name']}" + (f" ({settings})" if settings else "")

@@ -13,12 +13,13 @@ data:
     {name: mulran, root: data/study, split: generic, part: train, test_centres: [],
      database_sequences: [Sim01], query_sequences: [Sim02], val_fraction: 0.15}
   test:
-    # Sim03 (two days later, both lanes, part of the route backwards) and Sim04 (a day after
-    # that) are queried against Sim01 as one split
+    # Sim03: two days later, in both lanes, part of the route driven backwards (Sim04, a day
+    # after that, is another test session: add it to query_sequences or as a second split)
     town:
       {name: mulran, root: data/study, split: generic, part: test, test_centres: [],
-       database_sequences: [Sim01], query_sequences: [Sim03, Sim04]}
-# About 3.5 times the quickstart's training tuples per epoch: half the epochs.
+       database_sequences: [Sim01], query_sequences: [Sim03]}
+# About 3.5 times the quickstart's training tuples per epoch: 3 epochs are about 1.3 times
+# its tuples.
 train:
-  epochs: 4
+  epochs: 3
   scheduler: {step_size: 2, gamma: 0.5}
