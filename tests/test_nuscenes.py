@@ -210,6 +210,21 @@ def test_pcd_trailing_bytes_and_nan_first_point(tmp_path: Path) -> None:
     assert len(read_radar_pcd(empty)) == 0
 
 
+def test_pcd_files_sharing_a_header_are_each_read_and_checked(tmp_path: Path) -> None:
+    rec = radar_records(3, x=[5.0, 6.0, 7.0])
+    first = read_radar_pcd(write_radar_pcd(tmp_path / "a.pcd", rec))
+    rec["x"] = [8.0, 9.0, 10.0]
+    second = read_radar_pcd(write_radar_pcd(tmp_path / "b.pcd", rec))  # same header bytes
+    assert first["x"].tolist() == [5.0, 6.0, 7.0] and second["x"].tolist() == [8.0, 9.0, 10.0]
+    rec["y"][2] = np.inf
+    bad = write_radar_pcd(tmp_path / "c.pcd", rec)
+    with pytest.raises(DatasetError, match=r"1 point\(s\) with NaN/Inf .*index 2") as info:
+        read_radar_pcd(bad)
+    assert str(bad) in str(info.value)
+    other = read_radar_pcd(write_radar_pcd(tmp_path / "d.pcd", radar_records(5)))
+    assert len(other) == 5  # another POINTS line: another header
+
+
 @pytest.mark.parametrize(
     "mangle, problem",
     [

@@ -111,6 +111,26 @@ def parse_pcd_header(path: str | Path, raw: bytes) -> PcdHeader:
     return PcdHeader(tuple(fields), dtype, n, data, offset)
 
 
+#: Parsed headers by their bytes: nuScenes' radar files share a handful of headers (they differ
+#: only in WIDTH / POINTS), so most reads skip the parse.
+_HEADERS: dict[bytes, PcdHeader] = {}
+_HEADERS_MAX = 256
+
+
+def _header(path: Path, raw: bytes) -> PcdHeader:
+    data_line = raw.find(b"\nDATA", 0, 4096)
+    end = raw.find(b"\n", data_line + 1) if data_line >= 0 else -1
+    if end < 0:
+        return parse_pcd_header(path, raw)
+    key = raw[: end + 1]
+    header = _HEADERS.get(key)
+    if header is None:
+        header = parse_pcd_header(path, raw)
+        if header.data_offset == len(key) and len(_HEADERS) < _HEADERS_MAX:
+            _HEADERS[key] = header
+    return header
+
+
 def read_radar_pcd(path: str | Path, max_padding: int | None = None) -> np.ndarray:
     """The radar points of a nuScenes ``.pcd`` as a structured array (one record per point).
 
@@ -126,7 +146,7 @@ def read_radar_pcd(path: str | Path, max_padding: int | None = None) -> np.ndarr
         raise DatasetError(path, f"cannot read radar file ({exc.strerror or exc})") from exc
     if not raw:
         raise DatasetError(path, EMPTY_FILE)
-    header = parse_pcd_header(path, raw)
+    header = _header(path, raw)
     missing = [f for f in RADAR_FIELDS_REQUIRED if f not in header.fields]
     if missing:
         raise DatasetError(
@@ -152,11 +172,11 @@ def read_radar_pcd(path: str | Path, max_padding: int | None = None) -> np.ndarr
     records = np.frombuffer(raw, dtype=header.dtype, count=header.points, offset=header.data_offset)
     if len(records) == 0:
         return records.copy()
-    first = np.array([float(records[0][f]) for f in header.fields])
-    if np.isnan(first).any():
+    if any(v != v for v in records[:1].tolist()[0]):  # a NaN: the devkit's empty cloud
         return records[:0].copy()
-    xyz = np.stack([records[k].astype(np.float64) for k in ("x", "y", "z")], axis=1)
-    _check_finite(path, xyz)
+    finite = np.isfinite(records["x"]) & np.isfinite(records["y"]) & np.isfinite(records["z"])
+    if not finite.all():
+        _check_finite(path, np.stack([records[k] for k in ("x", "y", "z")], axis=1))
     return records.copy()
 
 
