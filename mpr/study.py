@@ -341,6 +341,15 @@ class StudyState:
 # ---- running -------------------------------------------------------------------------------
 
 
+def suite_argument(suite: Suite) -> str:
+    """The SUITE argument of ``mpr study`` that names ``suite``: a bundled suite's name, else
+    its file."""
+    if suite.path is None:
+        return suite.name
+    path = Path(suite.path)
+    return path.stem if path.resolve().parent == SUITES_DIR else str(path)
+
+
 def study_plan(suite: Suite) -> list[tuple[SuiteRecipe, int]]:
     """The (recipe, seed) runs in order, seed by seed: a study stopped part-way has every row
     of the suite for its first seeds."""
@@ -557,7 +566,8 @@ def run_study(
                    f"(clear AR@1 {ar1:.2f} on {report.splits[0]})")
     result.rows = state.rows()
     write_csv(output / RESULTS_FILE, result.rows)
-    result.files = [output / RESULTS_FILE, *render(result.rows, output, suite.tables, suite.name)]
+    result.files = [output / RESULTS_FILE, *render(result.rows, output, suite.tables, suite.name,
+                                                        suite_argument(suite))]
     result.tracking_uri = resolve_uri(next(iter(specs.values())).to_mapping())
     return result
 

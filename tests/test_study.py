@@ -23,6 +23,7 @@ from mpr.study import (
     parse_suite,
     run_study,
     study_plan,
+    suite_argument,
     suite_names,
 )
 
@@ -188,6 +189,7 @@ def test_a_mini_suite_runs_end_to_end_and_resumes(town: Path, tmp_path: Path) ->
                                     str(out), "--render-only", "--into", str(docs)])
     assert done.exit_code == 0, done.output
     assert (out / "fog.md").exists() and (docs / "fog.md").exists()
+    assert f"`mpr study {suite_file} --render-only`" in (out / "fog.md").read_text()
     assert (docs / "results.csv").read_text() == (out / "results.csv").read_text()
 
 
@@ -225,6 +227,7 @@ def test_the_bundled_suites_load() -> None:
     methods = load_suite("methods")
     names = {r.recipe for r in methods.recipes}
     assert "methods/scan_context" in names and "methods/autoplace_nuscenes" not in names
+    assert suite_argument(quick) == "quickstart"  # what renders it again: the bundled name
     study = load_suite("study")
     assert study.synthesize == {"preset": "study", "seed": 0} and study.seeds == (0, 1, 2)
     assert [r.label for r in study.recipes if r.untrained] == [

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from ..study import suite_names
+from ..study import suite_argument, suite_names
 from .apps import app
 from .common import SET_OPT, console, reports_errors
 
@@ -55,7 +55,8 @@ def study(
     say = lambda msg: console.print(msg, highlight=False)  # noqa: E731
     if render_only:
         results = folder / RESULTS_FILE
-        files = [results, *render(read_csv(results), folder, spec.tables, spec.name)]
+        files = [results, *render(read_csv(results), folder, spec.tables, spec.name,
+                                          suite_argument(spec))]
     else:
         from ..plugins import get_registries
         from ..study import run_study
