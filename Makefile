@@ -24,12 +24,15 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/polar_bev_projection.py
 
-# Re-render the committed docs/results/ tables and figures from a study's results.csv
-# (`mpr study quickstart` writes studies/study-quickstart; STUDY= and SUITE= choose another).
-SUITE ?= quickstart
-STUDY ?= studies/study-$(SUITE)
+# Re-render every committed study under docs/results/<suite>/ from its results.csv, then copy
+# the tables the README shows into it (scripts/embed_results.py). To publish a new study run:
+#   mpr study SUITE --render-only --output studies/<name> --into docs/results/SUITE
+RESULTS := $(patsubst docs/results/%/results.csv,%,$(wildcard docs/results/*/results.csv))
 results: $(STAMP)
-	$(BIN)/mpr study $(SUITE) --render-only --output $(STUDY) --into docs/results/$(SUITE)
+	for suite in $(RESULTS); do \
+	  $(BIN)/mpr study $$suite --render-only --quiet --output docs/results/$$suite || exit 1; \
+	done
+	$(BIN)/python scripts/embed_results.py README.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info
