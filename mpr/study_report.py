@@ -145,14 +145,18 @@ def _mean_over(res: Results, recipe: str, conditions: Sequence[str], split: str)
     return [statistics.fmean(vals) for vals in zip(*columns, strict=True)]
 
 
+def _by_modality(res: Results) -> list[tuple[str, tuple[str, str]]]:
+    """The recipes grouped L, R, LR, as the paper's tables (stable within a group)."""
+    order = {"L": 0, "R": 1, "LR": 2}
+    return sorted(res.recipes.items(), key=lambda kv: order.get(kv[1][1], 3))
+
+
 def modality_table(res: Results, split: str) -> list[str]:
     """Input modality: AR@1 per weather condition, rows ordered L, R, LR."""
     conditions = res.of_kind(*WEATHER_KINDS)
     header = ["Modality", "Model", *(_label(res, c) for c in conditions)]
-    order = {"L": 0, "R": 1, "LR": 2}
-    recipes = sorted(res.recipes.items(), key=lambda kv: order.get(kv[1][1], 3))
     rows = [[mod, row, *(res.cell(recipe, c, split, "ar1") for c in conditions)]
-            for recipe, (row, mod) in recipes]
+            for recipe, (row, mod) in _by_modality(res)]
     return _table(header, rows, right_from=2)
 
 
@@ -190,7 +194,7 @@ def methods_table(res: Results, condition: str) -> list[str]:
     header += [f"{s} {t}" if i == 0 else t for s in res.splits for i, (_, t) in
                enumerate(METRICS)]
     rows = []
-    for recipe, (row, mod) in res.recipes.items():
+    for recipe, (row, mod) in _by_modality(res):
         cells = [res.cell(recipe, condition, s, m) for s in res.splits for m, _ in METRICS]
         rows.append([row, mod, *cells])
     return _table(header, rows, right_from=2)

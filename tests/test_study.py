@@ -335,8 +335,9 @@ def test_tables_show_mean_and_sample_std_over_seeds(tmp_path: Path) -> None:
     assert "| FUSION | 40.00 ± 14.14 |" in (tmp_path / "rotation.md").read_text()
     modality = (tmp_path / "modality.md").read_text()
     assert modality.index("| L | LIDAR") < modality.index("| LR | FUSION")
-    assert "| FUSION | LR | 50.00 ± 14.14 | - | - | 0.5000 ± 0.0000 |" in (
-        tmp_path / "methods.md").read_text()
+    methods = (tmp_path / "methods.md").read_text()
+    assert "| FUSION | LR | 50.00 ± 14.14 | - | - | 0.5000 ± 0.0000 |" in methods
+    assert methods.index("| LIDAR | L |") < methods.index("| FUSION | LR |")  # L, R, LR
     assert "over 2 seeds (0, 1)" in fog
 
 
