@@ -7,7 +7,8 @@ A document marks each embedded table with two comments::
     <!-- /results -->
 
 and this script replaces what lies between them with the first Markdown table of the named
-file (``mpr study SUITE --render-only --into docs/results/SUITE`` writes those files).
+file, or its N-th with ``file.md#N`` (``mpr study SUITE --render-only --into
+docs/results/SUITE`` writes those files).
 ``--check`` changes nothing and exits 1 when a document is out of date. ``make results`` runs
 it on README.md after rendering every committed study.
 """
@@ -23,21 +24,34 @@ BLOCK = re.compile(r"(<!-- results (?P<source>\S+) -->\n)(?P<body>.*?)(<!-- /res
                    re.DOTALL)
 
 
-def first_table(path: Path) -> str:
-    """The first run of lines starting with ``|`` in ``path``."""
+def nth_table(path: Path, n: int = 1) -> str:
+    """The ``n``-th run (from 1) of lines starting with ``|`` in ``path``."""
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
     except OSError as exc:
         raise SystemExit(f"{path}: cannot read the results table ({exc.strerror or exc})") from None
-    table: list[str] = []
+    tables: list[list[str]] = []
+    previous = False
     for line in lines:
-        if line.startswith("|"):
-            table.append(line)
-        elif table:
-            break
-    if not table:
+        table_line = line.startswith("|")
+        if table_line and not previous:
+            tables.append([])
+        if table_line:
+            tables[-1].append(line)
+        previous = table_line
+    if not tables:
         raise SystemExit(f"{path}: no Markdown table in it")
-    return "\n".join(table) + "\n"
+    if not 1 <= n <= len(tables):
+        raise SystemExit(f"{path}: no table #{n} (it has {len(tables)})")
+    return "\n".join(tables[n - 1]) + "\n"
+
+
+def table_of(root: Path, source: str) -> str:
+    """The table a block names: ``file.md`` (its first) or ``file.md#N``."""
+    name, _, number = source.partition("#")
+    if number and not number.isdigit():
+        raise SystemExit(f"results block '{source}': write file.md#N with N a number")
+    return nth_table(root / name, int(number) if number else 1)
 
 
 def embed(document: Path, root: Path) -> tuple[str, int]:
@@ -48,7 +62,7 @@ def embed(document: Path, root: Path) -> tuple[str, int]:
     def refresh(match: re.Match[str]) -> str:
         nonlocal count
         count += 1
-        return match.group(1) + first_table(root / match.group("source")) + match.group(4)
+        return match.group(1) + table_of(root, match.group("source")) + match.group(4)
 
     return BLOCK.sub(refresh, text), count
 

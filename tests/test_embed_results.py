@@ -41,6 +41,12 @@ def test_a_block_is_replaced_by_the_first_table_of_its_file(tmp_path: Path) -> N
     assert doc.read_text() == ("before\n<!-- results t.md -->\n| a | b |\n| - | - |\n"
                                "| 1 | 2 |\n<!-- /results -->\nafter\n")
     assert embed.main([str(doc), "--check"]) == 0
+    doc.write_text("<!-- results t.md#2 -->\n<!-- /results -->\n", encoding="utf-8")
+    assert embed.main([str(doc)]) == 0
+    assert doc.read_text() == "<!-- results t.md#2 -->\n| other | table |\n<!-- /results -->\n"
+    doc.write_text("<!-- results t.md#3 -->\n<!-- /results -->\n", encoding="utf-8")
+    with pytest.raises(SystemExit, match=r"no table #3 \(it has 2\)"):
+        embed.main([str(doc)])
     (tmp_path / "t.md").write_text("no table here\n", encoding="utf-8")
     with pytest.raises(SystemExit, match="t.md: no Markdown table"):
         embed.main([str(doc)])
