@@ -523,13 +523,8 @@ def run_study(
             if prepare is not None and item.label not in prepared:
                 prepare(spec)
                 prepared.add(item.label)
-            if done is None and item.untrained:
-                log(f"{step}: untrained row; evaluating the model as built")
-                done = {"trained": False, "checkpoint": None, "run_id": None}
-                state.trainings[key] = {**done, "fingerprint": digest}
-                state.save()
-            elif done is None:
-                done = _train_one(spec, step, key, state, train_fn, quiet, log)
+            if done is None:
+                done = _train_one(spec, step, key, state, train_fn, quiet, log, item.untrained)
                 state.trainings[key] = {**done, "fingerprint": digest}
                 state.started.pop(key, None)
                 state.save()
@@ -573,9 +568,13 @@ def run_study(
 
 
 def _train_one(spec: RunSpec, step: str, key: str, state: StudyState,
-               train_fn: Callable[[RunSpec, bool], Any], quiet: bool, log: Log) -> dict:
+               train_fn: Callable[[RunSpec, bool], Any], quiet: bool, log: Log,
+               untrained: bool = False) -> dict:
     from .training.trainer import NothingToTrain
 
+    if untrained:
+        log(f"{step}: untrained row; evaluating the model as built")
+        return {"trained": False, "checkpoint": None, "run_id": None}
     if key in state.started:
         log(f"{step}: the training started before did not finish; training from the start")
     if not _trainable(spec):
