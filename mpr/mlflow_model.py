@@ -49,32 +49,32 @@ MODEL_TAG = "mpr.model_uri"
 CODE_FILE = Path(__file__).with_name("mlflow_pyfunc.py")
 
 
-# MLflow warns at class creation that predict has no type hints; without them it validates
-# the input against the logged signature, which is what is wanted here.
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", UserWarning)
+# MLflow checks ``predict``'s type hints when the class is created and warns when there are
+# none (a warning no ``catch_warnings`` outside silences: MLflow re-enables it). An ndarray
+# hint is one it derives no schema from, so the input is checked against the logged
+# signature only, which is what is wanted; ``{sensor: array}`` mappings are accepted too.
+class MprPyfuncModel(mlflow.pyfunc.PythonModel):
+    """Descriptors from rendered sensor images (``mlflow.pyfunc``)."""
 
-    class MprPyfuncModel(mlflow.pyfunc.PythonModel):
-        """Descriptors from rendered sensor images (``mlflow.pyfunc``)."""
+    def load_context(self, context: Any) -> None:
+        from .api import load
 
-        def load_context(self, context: Any) -> None:
-            from .api import load
+        self.model: PlaceModel = load(context.artifacts["checkpoint"])
 
-            self.model: PlaceModel = load(context.artifacts["checkpoint"])
-
-        def predict(self, context, model_input, params=None):  # type: ignore[no-untyped-def]
-            """N x D descriptors of ``{sensor: N x C x H x W}`` (no type hints: MLflow would
-            read them as a schema of their own)."""
-            names = [s.name for s in self.model.inputs]
-            if isinstance(model_input, np.ndarray):
-                if len(names) != 1:
-                    raise MprError(f"this model reads {len(names)} sensors ({', '.join(names)}): "
-                                   "pass {sensor: array}")
-                model_input = {names[0]: model_input}
-            if hasattr(model_input, "to_dict") and not isinstance(model_input, dict):
-                raise MprError("pass the rendered images as {sensor: N x C x H x W float32 array} "
-                               "(a tensor input, e.g. {'inputs': {...}} to the REST API)")
-            return self.model.describe_images(dict(model_input))
+    def predict(  # type: ignore[no-untyped-def]
+        self, context, model_input: np.ndarray, params=None
+    ):
+        """N x D descriptors of ``{sensor: N x C x H x W}`` (or of one sensor's array)."""
+        names = [s.name for s in self.model.inputs]
+        if isinstance(model_input, np.ndarray):
+            if len(names) != 1:
+                raise MprError(f"this model reads {len(names)} sensors ({', '.join(names)}): "
+                               "pass {sensor: array}")
+            model_input = {names[0]: model_input}
+        if hasattr(model_input, "to_dict") and not isinstance(model_input, dict):
+            raise MprError("pass the rendered images as {sensor: N x C x H x W float32 array} "
+                           "(a tensor input, e.g. {'inputs': {...}} to the REST API)")
+        return self.model.describe_images(dict(model_input))
 
 
 @dataclass(frozen=True)

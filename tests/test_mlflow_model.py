@@ -101,3 +101,16 @@ def test_training_logs_its_final_model(tmp_path: Path, store: str) -> None:
     frame = toys.LoopDataset(frames=24).load("0-002")
     np.testing.assert_allclose(trained.describe(frame), from_checkpoint.describe(frame),
                                atol=1e-6)
+
+
+def test_pyfunc_class_is_made_without_an_mlflow_warning() -> None:
+    import importlib
+    import warnings
+
+    import mpr.mlflow_model as module
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        importlib.reload(module)
+    assert not [w for w in caught if "type hint" in str(w.message).lower()], [
+        str(w.message) for w in caught]
