@@ -142,8 +142,14 @@ def _as_place_model(model: Any, spec: RunSpec | None) -> PlaceModel:
         return model
     if spec is None:
         raise MprError("log_trained_model needs the run spec with a bare network")
-    # a CPU copy: the caller's network (a trainer's, say) keeps its device and mode
-    return PlaceModel(copy.deepcopy(model).cpu(), spec, device="cpu", precision="fp32")
+    from .model import retrieval_weights
+
+    # a CPU copy: the caller's network (a trainer's, say) keeps its device and mode; a
+    # trainer's network has no branch weights, the model that is served does
+    network = copy.deepcopy(model).cpu()
+    if hasattr(network, "descriptor_weights"):
+        network.descriptor_weights = retrieval_weights(spec)
+    return PlaceModel(network, spec, device="cpu", precision="fp32")
 
 
 def log_trained_model(

@@ -44,6 +44,7 @@ class PlaceRecognitionModel(nn.Module):
         fusers: Mapping[str, nn.Module],
         aggregators: Mapping[str, nn.Module],
         descriptor: list[str],
+        weights: Mapping[str, float] | None = None,
     ) -> None:
         super().__init__()
         self.encoders = nn.ModuleDict(dict(encoders))
@@ -51,6 +52,9 @@ class PlaceRecognitionModel(nn.Module):
         self.aggregators = nn.ModuleDict(dict(aggregators))
         self.branch_inputs = {b: list(v) for b, v in branch_inputs.items()}
         self.descriptor_parts = list(descriptor)
+        #: branch -> factor on its unit descriptor in the final one (missing: 1); the
+        #: trainer's model has none (``retrieval_weights``)
+        self.descriptor_weights = {b: float(w) for b, w in (weights or {}).items() if w != 1.0}
 
     @property
     def sensors(self) -> list[str]:
@@ -71,7 +75,11 @@ class PlaceRecognitionModel(nn.Module):
     def forward(self, inputs: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         features = self.features(inputs)
         out = {b: self.branch(b, features) for b in self.branch_inputs}
-        out[DESCRIPTOR_KEY] = torch.cat([out[p] for p in self.descriptor_parts], dim=1)
+        weights = self.descriptor_weights
+        out[DESCRIPTOR_KEY] = torch.cat(
+            [out[p] * weights[p] if p in weights else out[p] for p in self.descriptor_parts],
+            dim=1,
+        )
         return out
 
 
@@ -86,11 +94,22 @@ def _probe_shape(module: nn.Module, x: torch.Tensor | list[torch.Tensor]) -> tup
     return tuple(y.shape[1:])
 
 
-def build_model(spec: RunSpec) -> PlaceRecognitionModel:
+def retrieval_weights(spec: RunSpec) -> dict[str, float]:
+    """{branch: ``branches.<name>.weight``} of the branches not weighted 1.
+
+    The weights shape the descriptor that is searched (evaluation, indexes, exports), not
+    training: the trainer builds its model without them, so its losses, mining and
+    validation see every part at unit length and one training serves any weights.
+    """
+    return {b: float(branch.weight) for b, branch in spec.branches.items() if branch.weight != 1}
+
+
+def build_model(spec: RunSpec, weighted: bool = True) -> PlaceRecognitionModel:
     """Assemble the spec's model; feature shapes are found by a zero forward at batch 1.
 
     The spec was checked (``mpr.validate``): every branch has its inputs, a fuser exactly
-    when it has several, and an aggregator.
+    when it has several, and an aggregator. ``weighted=False`` leaves the branch weights out
+    of the descriptor (``retrieval_weights``), as training does.
     """
     reg = spec.registries
     reps = build_representations(spec)
@@ -119,5 +138,6 @@ def build_model(spec: RunSpec) -> PlaceRecognitionModel:
         )
     branch_inputs = {b: list(branch.inputs) for b, branch in spec.branches.items()}
     return PlaceRecognitionModel(
-        encoders, branch_inputs, fusers, aggregators, list(spec.descriptor_parts)
+        encoders, branch_inputs, fusers, aggregators, list(spec.descriptor_parts),
+        retrieval_weights(spec) if weighted else None,
     )

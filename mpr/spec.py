@@ -115,6 +115,8 @@ class BranchSpec:
     inputs: tuple[str, ...]
     aggregator: Component
     fuser: Component | None = None
+    #: the factor on this branch's (unit-length) descriptor inside the final descriptor
+    weight: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -279,6 +281,7 @@ class RunSpec:
                 "inputs": list(b.inputs),
                 **({"fuser": b.fuser.to_mapping()} if b.fuser is not None else {}),
                 "aggregator": b.aggregator.to_mapping(),
+                **({"weight": b.weight} if full or b.weight != 1.0 else {}),
             }
             for name, b in self.branches.items()
         }

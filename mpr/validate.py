@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
 import types
 import typing
 from collections.abc import Iterable, Mapping, Sequence
@@ -60,7 +61,7 @@ TOP_LEVEL = {
 }
 CHOICES = {"device": ("auto", "cpu", "cuda"), "precision": RUN_PRECISIONS}
 SENSOR_KEYS = ("source", "representation", "encoder")
-BRANCH_KEYS = ("inputs", "fuser", "aggregator")
+BRANCH_KEYS = ("inputs", "fuser", "aggregator", "weight")
 #: Constructor arguments the core supplies itself (never required from a recipe).
 INJECTED = {"in_channels", "input_shape", "in_shapes", "in_shape"}
 #: Keys of a component config the core consumes before building it.
@@ -451,9 +452,21 @@ class SpecBuilder:
             else:
                 aggregator = self.check_component(f"{path}.aggregator", branch["aggregator"],
                                                   self.reg.aggregators)
+            weight = self.check_branch_weight(path, branch.get("weight", 1.0))
             if aggregator is not None and len(self.problems) == before:
-                out[str(name)] = BranchSpec(tuple(str(s) for s in inputs), aggregator, fuser)
+                out[str(name)] = BranchSpec(tuple(str(s) for s in inputs), aggregator, fuser,
+                                            weight)
         return out
+
+    def check_branch_weight(self, path: str, value: Any) -> float:
+        """A branch's factor in the final descriptor: a finite number above 0."""
+        if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and value > 0
+        ):
+            self.add(f"{path}.weight", f"must be a number above 0 (1 keeps the branch's unit "
+                     f"descriptor as it is), not {value!r}")
+            return 1.0
+        return float(value)
 
     def check_descriptor(self, branches: dict[str, Any]) -> tuple[str, ...]:
         parts = self.data.get("descriptor")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
@@ -395,3 +396,34 @@ def test_a_failed_evaluation_writes_nothing(world: Path, tmp_path: Path) -> None
     again = evaluate(spec(make_recipe(world, tmp_path)), track=False, output_dir=out)
     assert (out / "metrics.json").is_file() and (out / "queries_B.csv").is_file()
     assert again.to_dict()["results"][0]["queries_csv"] == str(out / "queries_A.csv")
+
+
+def test_branch_weight_sweep_matches_evaluate_at_the_ends(world: Path, tmp_path: Path) -> None:
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "branch_weight_sweep.py"
+    module_spec = importlib.util.spec_from_file_location("branch_weight_sweep", path)
+    assert module_spec is not None and module_spec.loader is not None
+    script = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(script)
+
+    recipe = make_recipe(world, tmp_path)
+    recipe["branches"]["aux"] = {"inputs": ["lidar"],
+                                 "aggregator": {"name": "evaltest_project", "dim": 24}}
+    recipe["descriptor"] = ["main", "aux"]
+    ckpt = checkpoint_for(recipe, tmp_path / "two.pt")
+    weather = "evaltest_dropout:fraction=0.6"
+    out = tmp_path / "sweep.json"
+    assert script.main([str(ckpt), "--branch", "main", "--weights", "0,1", "--split", "A",
+                        "--condition", "clear", "--condition", weather,
+                        "--json", str(out)]) == 0
+    ar1 = json.loads(out.read_text())["ar1"]
+    aux_only = {**recipe, "descriptor": ["aux"]}
+    for weight, rec in (("1", recipe), ("0", aux_only)):
+        report = evaluate(spec(rec), checkpoint=ckpt, weather=[weather], splits=["A"],
+                          track=False, output_dir=tmp_path / f"eval{weight}")
+        metrics = report.metrics()
+        assert ar1["clear"][weight] == pytest.approx(metrics["eval.A.ar1"])
+        assert ar1[weather][weight] == pytest.approx(
+            metrics["eval.A.evaltest_dropout_fraction_0_6.ar1"])
+    assert ar1["clear"]["0"] != ar1["clear"]["1"]

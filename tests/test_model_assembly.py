@@ -35,6 +35,26 @@ def test_three_sensors_three_branches() -> None:
     assert torch.equal(out["descriptor"], torch.cat([out["ab"], out["c"]], dim=1))
 
 
+def test_branch_weight_scales_its_part_of_the_descriptor_only() -> None:
+    recipe = copy.deepcopy(toy_recipe())
+    recipe["branches"]["ab"]["weight"] = 0.25
+    spec = spec_of(recipe)
+    assert spec.to_mapping()["branches"]["ab"]["weight"] == 0.25
+    assert "weight" not in spec.to_mapping()["branches"]["c"]
+    model = build_model(spec)
+    inputs = {k: torch.randn_like(v) for k, v in dummy_inputs(spec, 2).items()}
+    out = model(inputs)
+    assert torch.allclose(out["ab"].norm(dim=1), torch.ones(2), atol=1e-5)  # branch unscaled
+    assert torch.equal(out["descriptor"], torch.cat([0.25 * out["ab"], out["c"]], dim=1))
+    trained = build_model(spec, weighted=False)  # what the trainer builds
+    trained.load_state_dict(model.state_dict())
+    assert torch.equal(trained(inputs)["descriptor"], torch.cat([out["ab"], out["c"]], dim=1))
+    from mpr.mlflow_model import _as_place_model  # the served copy of a trained network
+
+    assert _as_place_model(trained, spec).network.descriptor_weights == {"ab": 0.25}
+    assert trained.descriptor_weights == {}
+
+
 def test_single_sensor_single_branch() -> None:
     recipe = toy_recipe()
     recipe["branches"] = {"only": {"inputs": ["c"], "aggregator": {"name": "toy_agg"}}}
@@ -53,6 +73,8 @@ def test_single_sensor_single_branch() -> None:
         (lambda r: r["branches"]["c"].update(fuser={"name": "toy_fuse"}), "one input has no"),
         (lambda r: r["branches"]["ab"].update(inputs=["a", "z"]), "sensor 'z' is not declared"),
         (lambda r: r.update(descriptor=["nope"]), "'nope' is not a branch"),
+        (lambda r: r["branches"]["ab"].update(weight=0), "weight: must be a number above 0"),
+        (lambda r: r["branches"]["ab"].update(weight="half"), "not 'half'"),
     ],
 )
 def test_bad_structures(edit, message: str) -> None:  # noqa: ANN001

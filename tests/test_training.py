@@ -115,6 +115,17 @@ def test_same_seed_same_weights_other_seed_differs(baseline: dict, tmp_path: Pat
     )
 
 
+def test_branch_weights_do_not_change_training(baseline: dict, tmp_path: Path) -> None:
+    recipe = toys.recipe(tmp_path)
+    first = next(iter(recipe["branches"]))
+    recipe["branches"][first]["weight"] = 0.3
+    weighted = train(spec(recipe), quiet=True)
+    assert same_weights(load_checkpoint(weighted.checkpoint)["model"],
+                        baseline["checkpoint"]["model"])
+    assert [h["val.ar1"] for h in weighted.history] == [
+        h["val.ar1"] for h in baseline["result"].history]
+
+
 def test_interrupt_in_epoch_two_then_resume_matches(baseline: dict, tmp_path: Path) -> None:
     # abandon the third step of epoch 2 (inside the first loss)
     toys.Triplet.interrupt_after = STEPS_PER_EPOCH * CALLS_PER_STEP + 2 * CALLS_PER_STEP + 1

@@ -145,7 +145,9 @@ class Trainer:
         _check_split(self.settings.batch_size, self.world.size, int(self.settings.accumulate))
 
         seed_everything(self.seed)
-        self.model = prepare_model(build_model(spec), self.device, self.precision)
+        # branch weights are for retrieval (mpr.model.retrieval_weights): not trained with
+        self.model = prepare_model(build_model(spec, weighted=False), self.device,
+                                   self.precision)
         if trainable_parameters(self.model) == 0:
             raise NothingToTrain(
                 f"{spec.name}: the model has no trainable parameters (a non-learned "
