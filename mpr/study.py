@@ -366,6 +366,36 @@ def fingerprint(spec: RunSpec) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def training_fingerprint(spec: RunSpec) -> str:
+    """A hash of what training reads: the resolved recipe without its name, tracking, test
+    splits, branch weights (``mpr.model.retrieval_weights``) and evaluation settings other than
+    the inference batch (mining uses it). Rows with equal ones share one training."""
+    data = spec.to_mapping(full=True)
+    for key in ("name", "tracking"):
+        data.pop(key, None)
+    data["eval"] = {"batch_size": spec.eval.batch_size}
+    data.get("data", {}).pop("test", None)
+    for branch in data.get("branches", {}).values():
+        branch.pop("weight", None)
+    text = json.dumps(data, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _twin_training(key: str, spec: RunSpec, specs: Mapping[str, RunSpec],
+                   state: StudyState) -> str | None:
+    """Another row's finished training that this row's training would repeat, if any."""
+    wanted = training_fingerprint(spec)
+    for other, done in state.trainings.items():
+        other_spec = specs.get(other)
+        if (other == key or other_spec is None or not done.get("trained")
+                or done.get("reused_from") or done.get("fingerprint") != fingerprint(other_spec)
+                or not Path(done.get("checkpoint") or "").is_file()):
+            continue
+        if training_fingerprint(other_spec) == wanted:
+            return other
+    return None
+
+
 def modality(spec: RunSpec) -> str:
     """L, R or LR from the dataset sensors the model reads."""
     sources = [spec.source_of(s).lower() for s in spec.used_sensors]
@@ -523,6 +553,13 @@ def run_study(
             if prepare is not None and item.label not in prepared:
                 prepare(spec)
                 prepared.add(item.label)
+            twin = None if done or item.untrained else _twin_training(key, spec, specs, state)
+            if twin is not None:
+                log(f"{step}: trains as {twin.replace('/seed', ' seed ')} did (only settings "
+                    "that training ignores differ); evaluating its checkpoint")
+                done = {**state.trainings[twin], "reused_from": twin}
+                state.trainings[key] = {**done, "fingerprint": digest}
+                state.save()
             if done is None:
                 done = _train_one(spec, step, key, state, train_fn, quiet, log, item.untrained)
                 state.trainings[key] = {**done, "fingerprint": digest}
@@ -543,14 +580,16 @@ def run_study(
             log(f"{step}: evaluating under {len(condition_keys)} conditions "
                    f"({', '.join(condition_keys)})")
             kw: dict[str, Any] = {"rotate": rotate, "weather": weather}
+            # a shared training's run keeps its own row's metrics: this row gets an eval run
+            own_run = None if done.get("reused_from") else done.get("run_id")
             if done.get("checkpoint"):
-                kw.update(checkpoint=done["checkpoint"], run_id=done.get("run_id"))
+                kw.update(checkpoint=done["checkpoint"], run_id=own_run)
             with (eval_progress() if eval_progress else contextlib.nullcontext(None)) as bars:
                 report = evaluate_fn(spec, progress=bars, **kw)
             for note in report.notes:
                 log(f"{step}: note: {note}")
-            run_id = done.get("run_id") or report.run_id
-            if not done.get("checkpoint"):
+            run_id = own_run or report.run_id
+            if not own_run:
                 _tag(spec, report.run_id, tags)
             rows = _eval_rows(suite, item, spec, seed, run_id, report)
             state.evaluations[key] = {"conditions": condition_keys, "run_id": run_id, "rows": rows}

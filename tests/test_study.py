@@ -217,6 +217,45 @@ def test_an_untrained_row_is_evaluated_as_built_and_never_trained(town: Path,
     assert again.skipped == ["lidar_untrained/seed0"]
 
 
+def test_rows_that_differ_only_in_what_training_ignores_share_one_training(
+        town: Path, tmp_path: Path) -> None:
+    data = yaml.safe_load(_suite_file(tmp_path, town).read_text())
+    lidar = data["recipes"][0]
+    weighted = {**lidar, "label": "lidar_weighted", "row": "LiDAR only, weighted",
+                "set": {**lidar["set"], "branches.lidar.weight": 0.5, "eval.thresholds": 50}}
+    fewer_steps = {**lidar, "label": "lidar_epochs", "set": {**lidar["set"],
+                                                                "train.max_steps_per_epoch": 1}}
+    data["recipes"] = [lidar, weighted, fewer_steps]
+    data["conditions"] = ["clear"]
+    suite = parse_suite(data, tmp_path / "mini.yaml")
+    trains: list[str] = []
+
+    def counting_train(spec: Any, quiet: bool) -> Any:
+        trains.append(str(spec.train.max_steps_per_epoch))
+        return _default_train(spec, quiet)
+
+    lines: list[str] = []
+    out = tmp_path / "study"
+    result = run_study(suite, out, registries=get_registries(), quiet=True, log=lines.append,
+                       train_fn=counting_train)
+    assert trains == ["2", "1"]  # the weighted row reuses the first training
+    assert any("lidar_weighted seed 0: trains as lidar seed 0 did" in line for line in lines)
+    import json
+
+    state = json.loads((out / STATE_FILE).read_text())["trainings"]
+    assert state["lidar_weighted/seed0"]["checkpoint"] == state["lidar/seed0"]["checkpoint"]
+    assert state["lidar_weighted/seed0"]["reused_from"] == "lidar/seed0"
+    runs = {r["recipe"]: r["run_id"] for r in result.rows}
+    assert len(set(runs.values())) == 3  # the shared training's run keeps its own metrics
+
+    import mlflow
+
+    client = mlflow.tracking.MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    assert client.get_run(runs["lidar"]).data.tags["mpr.study.recipe"] == "lidar"
+    assert client.get_run(runs["lidar_weighted"]).data.tags["mpr.study.recipe"] == (
+        "lidar_weighted")
+
+
 def test_the_bundled_suites_load() -> None:
     assert {"quickstart", "methods"} <= set(suite_names())
     quick = load_suite("quickstart")
