@@ -14,6 +14,10 @@ recipes:
   - {recipe: study/cross_attention, label: cross_attention, row: + polar cross-attention}
   - {recipe: study/distillation, label: distillation, row: + distillation branch}
   - {recipe: study/lrfusionpr, label: lrfusionpr, row: + structure-aware loss (LRFusionPR)}
+  # the same trainings as the row above (branch weights are not trained with), searched with
+  # the fusion half weighted 0.5
+  - {recipe: study/lrfusionpr_weighted, label: lrfusionpr_weighted,
+     row: LRFusionPR with the fusion half x 0.5}
   - {recipe: study/lidar_only, label: lidar_only_untrained, row: LiDAR only untrained,
      untrained: true}
   - {recipe: study/radar_only, label: radar_only_untrained, row: radar only untrained,
