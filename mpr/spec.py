@@ -281,7 +281,9 @@ class RunSpec:
                 "inputs": list(b.inputs),
                 **({"fuser": b.fuser.to_mapping()} if b.fuser is not None else {}),
                 "aggregator": b.aggregator.to_mapping(),
-                **({"weight": b.weight} if full or b.weight != 1.0 else {}),
+                # left out at 1 even in full: recipes from before the setting keep their
+                # fingerprints (mpr study)
+                **({"weight": b.weight} if b.weight != 1.0 else {}),
             }
             for name, b in self.branches.items()
         }

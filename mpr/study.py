@@ -568,7 +568,7 @@ def run_study(
                 if done["trained"]:
                     result.trained.append(key)
                 _tag(spec, done.get("run_id"), tags)
-            else:
+            elif not done.get("reused_from"):
                 log(f"{step}: trained before ({done['checkpoint']}); skipping training"
                     if done.get("checkpoint") else f"{step}: not trainable; evaluating it as built")
             evaluated = state.evaluations.get(key)
