@@ -36,6 +36,19 @@ def test_cross_attention_follows_the_paper_formula():
     assert torch.allclose(out[:, 64:], expected, atol=1e-6)
 
 
+def test_the_residual_option_adds_the_radar_tokens_to_the_enhanced_feature():
+    torch.manual_seed(0)
+    plain = PolarCrossAttention(dim=16, heads=4, in_channels=[64, 16], in_shapes=SHAPES).eval()
+    torch.manual_seed(0)
+    residual = PolarCrossAttention(dim=16, heads=4, residual=True, in_channels=[64, 16],
+                                   in_shapes=SHAPES).eval()
+    lidar, radar = _inputs()
+    with torch.no_grad():
+        base, out = plain([lidar, radar]), residual([lidar, radar])
+    assert torch.equal(out[:, :64], base[:, :64])
+    assert torch.allclose(out[:, 64:], base[:, 64:] + radar, atol=1e-6)
+
+
 def test_positional_embeddings_are_added_before_attention():
     torch.manual_seed(0)
     fuser = PolarCrossAttention(

@@ -37,6 +37,7 @@ class PolarCrossAttention(nn.Module):
         dropout: float = 0.0,
         positional_embedding: bool = False,
         azimuth_padding: Literal["zeros", "circular"] = "zeros",
+        residual: bool = False,
         in_channels: Sequence[int] = (512, 128),
         in_shapes: Sequence[Sequence[int]] | None = None,
     ) -> None:
@@ -57,6 +58,9 @@ class PolarCrossAttention(nn.Module):
                 convolution pads the azimuth (column) axis across the seam. Attention itself
                 is blind to token order, so with circular padding here and in the encoders a
                 column shift of the inputs shifts the output by the same columns.
+            residual: add the (projected) radar tokens to the enhanced radar feature, so that
+                it keeps each radar cell's own content in place; off in the reference, whose
+                enhanced feature holds only attention outputs.
             in_channels: channels of [lidar, radar] (injected).
             in_shapes: (C, H, W) of [lidar, radar] (injected; sizes the embeddings).
         """
@@ -75,6 +79,7 @@ class PolarCrossAttention(nn.Module):
             )
         c_lidar, c_radar = (int(c) for c in in_channels)
         self.dim = dim
+        self.residual = bool(residual)
         self.out_channels = c_lidar + dim
         self.position_lidar: LearnedPositionalEmbedding2d | None = None
         self.position_radar: LearnedPositionalEmbedding2d | None = None
@@ -116,6 +121,8 @@ class PolarCrossAttention(nn.Module):
         from_lidar = self.radar_queries(radar_t, aligned, aligned)[0]
         from_radar = self.lidar_queries(aligned, radar_t, radar_t)[0]
         enhanced = self.radar_norm(from_lidar) + self.lidar_norm(from_radar)
+        if self.residual:
+            enhanced = enhanced + radar_t
         if self.ffn is not None and self.ffn_norm is not None:
             enhanced = self.ffn_norm(enhanced + self.ffn(enhanced))
         fused = torch.cat([_tokens(lidar), enhanced], dim=-1)
