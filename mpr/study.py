@@ -334,8 +334,12 @@ class StudyState:
         _write_json(self.path, {"suite": self.suite, "trainings": self.trainings,
                                 "evaluations": self.evaluations, "started": self.started})
 
-    def rows(self) -> list[dict[str, Any]]:
-        return [row for ev in self.evaluations.values() for row in ev["rows"]]
+    def rows(self, order: Sequence[str] = ()) -> list[dict[str, Any]]:
+        """Every evaluation's rows: the run keys in ``order`` first (the suite's plan, so
+        that tables list the recipes as the suite does, resumed or not), then the rest."""
+        keys = [k for k in order if k in self.evaluations]
+        keys += [k for k in self.evaluations if k not in keys]
+        return [row for k in keys for row in self.evaluations[k]["rows"]]
 
 
 # ---- running -------------------------------------------------------------------------------
@@ -524,6 +528,7 @@ def run_study(
     output.mkdir(parents=True, exist_ok=True)
     state = StudyState.open(output, suite.name)
     plan = study_plan(suite)
+    order = [run_key(i.label, s) for i, s in plan]
     specs = {run_key(i.label, s): study_spec(suite, i, s, registries) for i, s in plan}
     _synthesize(suite, specs.values(), registries, log)
     prepared: set[str] = set()
@@ -594,11 +599,11 @@ def run_study(
             rows = _eval_rows(suite, item, spec, seed, run_id, report)
             state.evaluations[key] = {"conditions": condition_keys, "run_id": run_id, "rows": rows}
             state.save()
-            write_csv(output / RESULTS_FILE, state.rows())
+            write_csv(output / RESULTS_FILE, state.rows(order))
             ar1 = next((r["value"] for r in rows if r["metric"] == "ar1"), float("nan"))
             log(f"{step}: evaluated in {time.monotonic() - start:.0f} s "
                    f"(clear AR@1 {ar1:.2f} on {report.splits[0]})")
-    result.rows = state.rows()
+    result.rows = state.rows(order)
     write_csv(output / RESULTS_FILE, result.rows)
     result.files = [output / RESULTS_FILE, *render(result.rows, output, suite.tables, suite.name,
                                                         suite_argument(suite))]

@@ -254,6 +254,13 @@ def test_rows_that_differ_only_in_what_training_ignores_share_one_training(
     assert client.get_run(runs["lidar"]).data.tags["mpr.study.recipe"] == "lidar"
     assert client.get_run(runs["lidar_weighted"]).data.tags["mpr.study.recipe"] == (
         "lidar_weighted")
+    # resumed from state.json (whose keys are sorted), rows still follow the suite's order
+    again = run_study(suite, out, registries=get_registries(), quiet=True, log=lines.append,
+                      train_fn=counting_train)
+    order = list(dict.fromkeys(r["recipe"] for r in again.rows))
+    assert order == ["lidar", "lidar_weighted", "lidar_epochs"]
+    with open(out / "results.csv", newline="") as handle:
+        assert list(dict.fromkeys(r["recipe"] for r in csv.DictReader(handle))) == order
 
 
 def test_the_bundled_suites_load() -> None:
