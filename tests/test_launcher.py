@@ -44,12 +44,19 @@ STARTS = {
 }
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def interrupt_while_importing(start: str) -> subprocess.CompletedProcess[str]:
     proc = subprocess.Popen(
         [sys.executable, "-c", SLOW_IMPORT + STARTS[start]],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a test run started in the background (`make test &`) ignores SIGINT, and Python
+        # keeps an ignored SIGINT ignored: the child gets the default disposition back
+        preexec_fn=_default_sigint,
     )
     assert proc.stdout is not None
     assert proc.stdout.readline().strip() == "importing"

@@ -139,11 +139,12 @@ def read_radar_pcd(path: str | Path, max_padding: int | None = None) -> np.ndarr
     undercounts the data, which is an error. A NaN in the first record means an empty cloud
     (as in the devkit).
     """
-    path = Path(path)
     try:
-        raw = path.read_bytes()
+        with open(path, "rb") as handle:  # a str path: Path objects cost more than the read
+            raw = handle.read()
     except OSError as exc:
-        raise DatasetError(path, f"cannot read radar file ({exc.strerror or exc})") from exc
+        raise DatasetError(Path(path), f"cannot read radar file ({exc.strerror or exc})") from exc
+    path = Path(path)
     if not raw:
         raise DatasetError(path, EMPTY_FILE)
     header = _header(path, raw)

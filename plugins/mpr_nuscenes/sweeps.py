@@ -114,9 +114,17 @@ def pose_matrix(vt: VersionTables, sd: dict, inverse: bool = False) -> np.ndarra
 
 
 def calib_matrix(vt: VersionTables, sd: dict, inverse: bool = False) -> np.ndarray:
-    """sensor -> ego (or its inverse) of a sample_data record."""
-    cs = vt.get("calibrated_sensor", sd["calibrated_sensor_token"], f"sample_data {sd['token']}")
-    return _record_transform(vt, "calibrated_sensor", cs, inverse)
+    """sensor -> ego (or its inverse) of a sample_data record (remembered per calibration:
+    every sweep of a channel shares one)."""
+    key = (sd["calibrated_sensor_token"], inverse)
+    matrix = vt.calibrations.get(key)
+    if matrix is None:
+        cs = vt.get("calibrated_sensor", sd["calibrated_sensor_token"],
+                    f"sample_data {sd['token']}")
+        matrix = _record_transform(vt, "calibrated_sensor", cs, inverse)
+        matrix.setflags(write=False)
+        vt.calibrations[key] = matrix
+    return matrix
 
 
 def _record_transform(vt: VersionTables, table: str, record: dict, inverse: bool) -> np.ndarray:
@@ -176,24 +184,23 @@ def transform_sweep(
     """Filtered radar records of one sweep -> K x len(RADAR_OUT_FIELDS) float32 in the reference
     frame."""
     rot, t = matrix[:3, :3], matrix[:3, 3]
-    xyz = np.stack([records[k].astype(np.float64) for k in ("x", "y", "z")], axis=1) @ rot.T + t
-    zeros = np.zeros(len(records))
-    vel = np.stack([records["vx"], records["vy"], zeros], axis=1) @ rot.T
-    vel_c = np.stack([records["vx_comp"], records["vy_comp"], zeros], axis=1) @ rot.T
-    return np.column_stack(
-        [
-            xyz,
-            records["rcs"],
-            vel[:, :2],
-            vel_c[:, :2],
-            records["dyn_prop"],
-            records["ambig_state"],
-            records["invalid_state"],
-            records["pdh0"],
-            np.full(len(records), time_lag),
-            np.full(len(records), channel),
-        ]
-    ).astype(np.float32)
+    n = len(records)
+    xyz = np.empty((n, 3))
+    for i, k in enumerate(("x", "y", "z")):
+        xyz[:, i] = records[k]
+    planar = np.empty((n, 4))  # (vx, vy, vx_comp, vy_comp): velocities have z = 0
+    for i, k in enumerate(("vx", "vy", "vx_comp", "vy_comp")):
+        planar[:, i] = records[k]
+    out = np.empty((n, 14), dtype=np.float32)
+    out[:, 0:3] = xyz @ rot.T + t
+    out[:, 3] = records["rcs"]
+    out[:, 4:6] = planar[:, 0:2] @ rot[:2, :2].T
+    out[:, 6:8] = planar[:, 2:4] @ rot[:2, :2].T
+    for i, k in enumerate(("dyn_prop", "ambig_state", "invalid_state", "pdh0"), start=8):
+        out[:, i] = records[k]
+    out[:, 12] = time_lag
+    out[:, 13] = channel
+    return out
 
 
 def missing_file(vt: VersionTables, token: str) -> str:
@@ -287,15 +294,16 @@ def aggregate_radar(
         out.dropped += gaps
         for sd in chain:
             name = sweep_file(root, sd)
-            reason = DROP_MISSING_FILE
             try:
-                require_file(vt, Path(name), sd["token"])
-                reason = DROP_UNREADABLE_FILE
                 records = read_radar_pcd(name, max_padding)
             except DatasetError as exc:
+                # the stat only on failure: a read is one system call less than stat + read
+                missing = not os.path.isfile(name)
+                error = DatasetError(Path(name), missing_file(vt, sd["token"])) if missing else exc
                 if strict:
-                    raise
-                out.dropped.append(file_dropped(name, reason, exc.problem))
+                    raise error from None
+                reason = DROP_MISSING_FILE if missing else DROP_UNREADABLE_FILE
+                out.dropped.append(file_dropped(name, reason, error.problem))
                 continue
             out.sources.append(name)
             records = remove_close(records[radar_filter.mask(records)], min_distance)

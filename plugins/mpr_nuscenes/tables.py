@@ -54,6 +54,8 @@ class VersionTables:
     calibrated_sensor: dict[str, dict[str, Any]] = field(default_factory=dict)
     keyframes: list[KeyFrame] = field(default_factory=list)
     problems: list[tuple[str, str]] = field(default_factory=list)  # (item, reason) left out
+    #: (calibrated_sensor token, inverse) -> 4 x 4 transform, filled by ``calib_matrix``
+    calibrations: dict[tuple[str, bool], Any] = field(default_factory=dict)
 
     def table_path(self, table: str) -> Path:
         return self.folder / f"{table}.json"
