@@ -117,7 +117,7 @@ _HEADERS: dict[bytes, PcdHeader] = {}
 _HEADERS_MAX = 256
 
 
-def _header(path: Path, raw: bytes) -> PcdHeader:
+def _header(path: str | Path, raw: bytes) -> PcdHeader:
     data_line = raw.find(b"\nDATA", 0, 4096)
     end = raw.find(b"\n", data_line + 1) if data_line >= 0 else -1
     if end < 0:
@@ -140,11 +140,10 @@ def read_radar_pcd(path: str | Path, max_padding: int | None = None) -> np.ndarr
     (as in the devkit).
     """
     try:
-        with open(path, "rb") as handle:  # a str path: Path objects cost more than the read
+        with open(path, "rb") as handle:  # str paths stay str: a Path costs more than the read
             raw = handle.read()
     except OSError as exc:
-        raise DatasetError(Path(path), f"cannot read radar file ({exc.strerror or exc})") from exc
-    path = Path(path)
+        raise DatasetError(path, f"cannot read radar file ({exc.strerror or exc})") from exc
     if not raw:
         raise DatasetError(path, EMPTY_FILE)
     header = _header(path, raw)
@@ -181,7 +180,7 @@ def read_radar_pcd(path: str | Path, max_padding: int | None = None) -> np.ndarr
     return records.copy()
 
 
-def _check_finite(path: Path, xyz: np.ndarray) -> None:
+def _check_finite(path: str | Path, xyz: np.ndarray) -> None:
     bad = ~np.isfinite(xyz).all(axis=1)
     if bad.any():
         i = int(np.argmax(bad))
