@@ -547,10 +547,17 @@ def run_study(
             tags = {"mpr.study.suite": suite.name, "mpr.study.recipe": item.label,
                     "mpr.study.seed": str(seed)}
             done = state.trainings.get(key)
+            trains_as = training_fingerprint(spec)
             if done and done.get("fingerprint") != digest:
-                log(f"{step}: the recipe changed since it was trained; training it again")
                 state.evaluations.pop(key, None)
-                done = None
+                if done.get("training_fingerprint") == trains_as:
+                    log(f"{step}: only settings that training ignores changed; evaluating the "
+                        "trained model again")
+                    done = {**done, "fingerprint": digest}
+                    state.trainings[key] = done
+                else:
+                    log(f"{step}: the recipe changed since it was trained; training it again")
+                    done = None
             if done and done.get("checkpoint") and not Path(done["checkpoint"]).exists():
                 log(f"{step}: checkpoint {done['checkpoint']} is gone; training again")
                 state.evaluations.pop(key, None)
@@ -563,11 +570,13 @@ def run_study(
                 log(f"{step}: trains as {twin.replace('/seed', ' seed ')} did (only settings "
                     "that training ignores differ); evaluating its checkpoint")
                 done = {**state.trainings[twin], "reused_from": twin}
-                state.trainings[key] = {**done, "fingerprint": digest}
+                state.trainings[key] = {**done, "fingerprint": digest,
+                                        "training_fingerprint": trains_as}
                 state.save()
             if done is None:
                 done = _train_one(spec, step, key, state, train_fn, quiet, log, item.untrained)
-                state.trainings[key] = {**done, "fingerprint": digest}
+                state.trainings[key] = {**done, "fingerprint": digest,
+                                        "training_fingerprint": trains_as}
                 state.started.pop(key, None)
                 state.save()
                 if done["trained"]:

@@ -181,6 +181,15 @@ def test_a_mini_suite_runs_end_to_end_and_resumes(town: Path, tmp_path: Path) ->
                        train_fn=counting_train)
     assert trains == [] and result.skipped == ["lidar/seed0"]
     assert any("scan_context seed 0: the recipe changed" in line for line in lines)
+    # a changed setting that training ignores evaluates the trained model again
+    relaxed = dataclasses.replace(lidar, values={**lidar.values, "eval.thresholds": 50})
+    lines.clear()
+    result = run_study(dataclasses.replace(suite, recipes=(relaxed, changed)), out,
+                       registries=registries, quiet=True, log=lines.append,
+                       train_fn=counting_train)
+    assert trains == [] and result.skipped == ["scan_context/seed0"]
+    assert any("lidar seed 0: only settings that training ignores changed" in line
+               for line in lines)
 
     # --render-only re-renders from results.csv alone, and copies into another folder
     (out / "fog.md").unlink()
