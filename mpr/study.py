@@ -364,10 +364,14 @@ def run_key(label: str, seed: int) -> str:
     return f"{label}/seed{seed}"
 
 
+def _digest(data: Any) -> str:
+    text = json.dumps(data, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def fingerprint(spec: RunSpec) -> str:
     """A hash of the resolved recipe: a changed recipe is trained again."""
-    text = json.dumps(spec.to_mapping(full=True), sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return _digest(spec.to_mapping(full=True))
 
 
 def training_fingerprint(spec: RunSpec) -> str:
@@ -381,21 +385,19 @@ def training_fingerprint(spec: RunSpec) -> str:
     data.get("data", {}).pop("test", None)
     for branch in data.get("branches", {}).values():
         branch.pop("weight", None)
-    text = json.dumps(data, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return _digest(data)
 
 
-def _twin_training(key: str, spec: RunSpec, specs: Mapping[str, RunSpec],
+def _twin_training(key: str, digests: Mapping[str, str], trains_as: Mapping[str, str],
                    state: StudyState) -> str | None:
-    """Another row's finished training that this row's training would repeat, if any."""
-    wanted = training_fingerprint(spec)
+    """Another row's finished training that this row's training would repeat, if any
+    (``digests`` and ``trains_as``: every suite row's fingerprint and training fingerprint)."""
     for other, done in state.trainings.items():
-        other_spec = specs.get(other)
-        if (other == key or other_spec is None or not done.get("trained")
-                or done.get("reused_from") or done.get("fingerprint") != fingerprint(other_spec)
+        if (other == key or other not in digests or not done.get("trained")
+                or done.get("reused_from") or done.get("fingerprint") != digests[other]
                 or not Path(done.get("checkpoint") or "").is_file()):
             continue
-        if training_fingerprint(other_spec) == wanted:
+        if trains_as[other] == trains_as[key]:
             return other
     return None
 
@@ -528,8 +530,10 @@ def run_study(
     output.mkdir(parents=True, exist_ok=True)
     state = StudyState.open(output, suite.name)
     plan = study_plan(suite)
-    order = [run_key(i.label, s) for i, s in plan]
     specs = {run_key(i.label, s): study_spec(suite, i, s, registries) for i, s in plan}
+    order = list(specs)  # the plan's run keys, in order
+    digests = {k: fingerprint(s) for k, s in specs.items()}
+    trains_as = {k: training_fingerprint(s) for k, s in specs.items()}
     _synthesize(suite, specs.values(), registries, log)
     prepared: set[str] = set()
     result = StudyResult(output, [])
@@ -543,14 +547,13 @@ def run_study(
             key = run_key(item.label, seed)
             spec = specs[key]
             step = f"[{n}/{total}] {item.label} seed {seed}"
-            digest = fingerprint(spec)
+            digest = digests[key]
             tags = {"mpr.study.suite": suite.name, "mpr.study.recipe": item.label,
                     "mpr.study.seed": str(seed)}
             done = state.trainings.get(key)
-            trains_as = training_fingerprint(spec)
             if done and done.get("fingerprint") != digest:
                 state.evaluations.pop(key, None)
-                if done.get("training_fingerprint") == trains_as:
+                if done.get("training_fingerprint") == trains_as[key]:
                     log(f"{step}: only settings that training ignores changed; evaluating the "
                         "trained model again")
                     done = {**done, "fingerprint": digest}
@@ -565,18 +568,19 @@ def run_study(
             if prepare is not None and item.label not in prepared:
                 prepare(spec)
                 prepared.add(item.label)
-            twin = None if done or item.untrained else _twin_training(key, spec, specs, state)
+            twin = None if done or item.untrained else _twin_training(key, digests, trains_as,
+                                                                       state)
             if twin is not None:
                 log(f"{step}: trains as {twin.replace('/seed', ' seed ')} did (only settings "
                     "that training ignores differ); evaluating its checkpoint")
                 done = {**state.trainings[twin], "reused_from": twin}
                 state.trainings[key] = {**done, "fingerprint": digest,
-                                        "training_fingerprint": trains_as}
+                                        "training_fingerprint": trains_as[key]}
                 state.save()
             if done is None:
                 done = _train_one(spec, step, key, state, train_fn, quiet, log, item.untrained)
                 state.trainings[key] = {**done, "fingerprint": digest,
-                                        "training_fingerprint": trains_as}
+                                        "training_fingerprint": trains_as[key]}
                 state.started.pop(key, None)
                 state.save()
                 if done["trained"]:
