@@ -9,10 +9,11 @@ Usage (from the folder the recipe's data paths are relative to)::
 
 The branch descriptors of the database and of the queries under each condition are computed
 once; the final descriptor is then rebuilt for every weight (the branch's unit descriptor
-times the weight, the other parts with their recipe weights) and searched exactly. A row is
-what ``mpr eval --set branches.<name>.weight=W`` reports for the checkpoint (training ignores
-branch weights, so no training is needed to change one); weight 0 leaves the other parts
-alone. It prints a Markdown table; ``--json`` also writes the numbers.
+times the weight, the other parts with their recipe weights) and searched with the recipe's
+retriever. A row is what ``mpr eval --set branches.<name>.weight=W`` reports for the
+checkpoint (training ignores branch weights, so no training is needed to change one); weight
+0 leaves the other parts alone. It prints a Markdown table; ``--json`` also writes the
+numbers.
 """
 
 from __future__ import annotations
@@ -43,7 +44,6 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
     from mpr.data.split import has_neighbour
     from mpr.evaluation.loading import load_model
     from mpr.evaluation.metrics import evaluate_matches
-    from mpr.evaluation.retrieval import search
     from mpr.evaluation.variants import (
         QueryVariant,
         parse_weather,
@@ -53,6 +53,7 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
     )
     from mpr.inference import compute_branch_descriptors
     from mpr.plugins import get_registries
+    from mpr.retrievers import build_retriever, chosen_retriever
     from mpr.views import ViewImages, remembered_views
 
     torch.set_num_threads(args.threads)
@@ -70,6 +71,7 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
     db_xy, q_xy = pipeline.positions(db_ids), pipeline.positions(q_ids)
     radius = spec.data.settings.test_radius
     fixed = {p: spec.branches[p].weight for p in parts}
+    retriever = build_retriever(spec.registries, chosen_retriever(spec.eval))  # as mpr eval
 
     def branch_descriptors(source: Any, ids: list[str]) -> dict[str, np.ndarray]:
         return compute_branch_descriptors(model, source, ids, spec.eval.batch_size, "cpu",
@@ -92,7 +94,8 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
             queries = branch_descriptors(source, q_ids)
             rows[text] = {}
             for weight in args.weights:
-                found = search(combined(database, weight), combined(queries, weight), 1)
+                found = retriever.search(combined(database, weight), combined(queries, weight),
+                                         1)
                 metrics, _ = evaluate_matches(found.indices, found.distances, q_xy, db_xy,
                                               radius, [1])
                 rows[text][f"{weight:g}"] = float(metrics.recall[1])
