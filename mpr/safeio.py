@@ -169,13 +169,16 @@ def _stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
+_UNKNOWN_HOLDER = "another process"
+
+
 def _holder(fd: int) -> str:
     try:
         doc = json.loads(os.pread(fd, 4096, 0).decode() or "{}")
     except (OSError, ValueError, UnicodeDecodeError):
         doc = {}
     if not isinstance(doc, dict) or "pid" not in doc:
-        return "another process"
+        return _UNKNOWN_HOLDER
     since = time.strftime("%H:%M:%S", time.localtime(float(doc.get("since", 0))))
     return f"pid {doc['pid']} on {doc.get('host', '?')} (since {since})"
 
@@ -224,11 +227,12 @@ def file_lock(
                         f"{path}: {purpose} is in use by {_holder(fd)}; gave up after "
                         f"{waited:.0f} s (wait longer with ${TIMEOUT_ENV}=SECONDS or 'none')"
                     ) from None
-                if not told:
+                holder = "" if told else _holder(fd)
+                # the holder writes who it is just after it takes the lock: give it a moment
+                if holder and (holder != _UNKNOWN_HOLDER or waited >= 1.0):
                     limit = "" if timeout is None else f" (up to {timeout:g} s)"
                     (notify or _stderr)(
-                        f"waiting for {_holder(fd)}, which is using {purpose}{limit}; "
-                        f"lock {path}"
+                        f"waiting for {holder}, which is using {purpose}{limit}; lock {path}"
                     )
                     told = True
                 time.sleep(delay)

@@ -7,6 +7,7 @@ import os
 import pickle
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -32,6 +33,43 @@ def test_a_lock_held_elsewhere_is_waited_for_then_given_up_naming_the_holder(
     assert said and said[0].startswith(f"waiting for pid {os.getpid()}")
     with file_lock(lock, "a", shared=True), file_lock(lock, "b", shared=True, timeout=0):
         pass  # shared holders coexist
+
+
+def test_a_holder_that_has_not_yet_said_who_it_is_is_named_once_it_has(
+    tmp_path: Path,
+) -> None:
+    import fcntl
+    import threading
+
+    lock = tmp_path / "x.lock"
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # held, but who holds it is not written yet
+    said: list[str] = []
+
+    def introduce_then_release() -> None:
+        time.sleep(0.2)
+        os.pwrite(fd, b'{"pid": 4242, "host": "h", "since": 0}', 0)
+        time.sleep(0.3)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+
+    worker = threading.Thread(target=introduce_then_release)
+    worker.start()
+    with file_lock(lock, "the thing", timeout=10, notify=said.append):
+        pass
+    worker.join()
+    os.close(fd)
+    assert len(said) == 1 and said[0].startswith("waiting for pid 4242 on h")
+    fd = os.open(lock, os.O_RDWR)
+    os.ftruncate(fd, 0)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # a holder that never says who it is
+    said.clear()
+    with (
+        pytest.raises(LockTimeout, match="in use by another process"),
+        file_lock(lock, "the thing", timeout=1.5, notify=said.append),
+    ):
+        pass
+    os.close(fd)
+    assert said and said[0].startswith("waiting for another process")
 
 
 def test_the_lock_timeout_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
