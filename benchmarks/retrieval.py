@@ -3,7 +3,7 @@
 Usage::
 
     .venv/bin/python benchmarks/retrieval.py [--size 1000000] [--queries 2000] [--dim 512]
-        [--threads 2] [--indexes Flat,TorchBF16,IVF4096_Flat,IVF4096_PQ64x4fs_RFlat,HNSW32]
+        [--threads 2] [--indexes Flat,Bf16Exact,IVF4096_Flat,IVF4096_PQ64x4fs_RFlat,HNSW32]
 
 The database is one long random-walk drive (1 m steps, a slowly turning heading, reflected at
 the edges of a square town sized so that the drive passes most places about twice). A frame's
@@ -25,9 +25,12 @@ Index names are FAISS factory strings with ``_`` for ``,`` (``IVF4096_Flat`` is
 ``IVF4096,Flat``); IVF indexes train on ``--train-size`` database descriptors; ``_RFlat``
 re-ranks the best ``64 k`` candidates with exact distances (it keeps the raw descriptors).
 
-``TorchBF16`` is exact search done differently, not a FAISS index: the database in bf16, one
-bf16 matrix product per query batch (AMX on CPUs that have it) keeps the best 16 candidates
-per query, which are re-ranked with fp32 inner products; it keeps the fp32 descriptors too.
+``Bf16Exact`` is mpr's ``bf16_exact`` retriever, not a FAISS index: one bf16 matrix product
+per query block (AMX on CPUs that have it) keeps the best groups of 16 consecutive rows, which
+are searched exactly in fp32; a bound on the bf16 error checks that nothing outside them can be
+nearer, and the queries that fail the check are searched with FAISS flat
+(:mod:`mpr.evaluation.bf16_search`). It keeps the fp32 descriptors and a bf16 copy. Its
+searches are in squared L2, which ranks unit descriptors as the inner product does.
 """
 
 from __future__ import annotations
@@ -39,6 +42,9 @@ from dataclasses import dataclass
 
 import faiss
 import numpy as np
+import torch
+
+from mpr.evaluation.bf16_search import Bf16ExactIndex
 
 SCALES_M = (10.0, 50.0)
 FEATURES_PER_SCALE = 64
@@ -47,8 +53,6 @@ CHUNK = 65536
 REFINE_K_FACTOR = 64
 #: A retrieved frame this close to the query's true position counts as the right place.
 PLACE_RADIUS_M = 5.0
-#: bf16 candidates per query that the torch search re-ranks in fp32.
-BF16_CANDIDATES = 16
 
 
 @dataclass
@@ -124,38 +128,6 @@ def format_row(r: Row) -> str:
             f"{r.single_ms:12.4f} {agree:>14} {r.place_recall * 100:9.2f}%")
 
 
-class TorchBF16Search:
-    """Exact top-1 by a bf16 shortlist and an fp32 re-rank (see the module docstring); the
-    ``search`` and ``ntotal`` of a FAISS index, for this script."""
-
-    CHUNK = 262144
-
-    def __init__(self, xb: np.ndarray, threads: int) -> None:
-        import torch
-
-        torch.set_num_threads(threads)
-        self.torch = torch
-        self.fp32 = torch.from_numpy(xb)
-        self.bf16 = self.fp32.to(torch.bfloat16)
-        self.ntotal = len(xb)
-
-    def search(self, xq: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-        torch = self.torch
-        q = torch.from_numpy(np.ascontiguousarray(xq))
-        qb = q.to(torch.bfloat16)
-        scores, ids = [], []
-        for start in range(0, self.ntotal, self.CHUNK):
-            block = qb @ self.bf16[start : start + self.CHUNK].T
-            s, i = block.topk(min(BF16_CANDIDATES, block.shape[1]), dim=1)
-            scores.append(s)
-            ids.append(i + start)
-        _, best = torch.cat(scores, 1).float().topk(BF16_CANDIDATES, dim=1)
-        candidates = torch.cat(ids, 1).gather(1, best)  # Q x C
-        exact = torch.einsum("qd,qcd->qc", q, self.fp32[candidates])
-        top, at = exact.topk(k, dim=1)
-        return top.numpy(), candidates.gather(1, at).numpy()
-
-
 def timed_search(
     index: faiss.Index, queries: np.ndarray, singles: int
 ) -> tuple[np.ndarray, float, float]:
@@ -202,7 +174,7 @@ def main() -> None:
     parser.add_argument("--singles", type=int, default=100, help="queries searched one by one")
     parser.add_argument("--train-size", type=int, default=131072, help="IVF training sample")
     parser.add_argument("--indexes",
-                        default="Flat,TorchBF16,IVF4096_Flat,IVF4096_PQ64x4fs_RFlat,HNSW32",
+                        default="Flat,Bf16Exact,IVF4096_Flat,IVF4096_PQ64x4fs_RFlat,HNSW32",
                         help="FAISS factory strings, ',' written as '_' (Flat comes first)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
@@ -224,16 +196,18 @@ def main() -> None:
     for name in names:
         factory = name.replace("_", ",")
         start = time.perf_counter()
-        if name == "TorchBF16":
-            index = TorchBF16Search(xb, args.threads)
+        if name == "Bf16Exact":
+            torch.set_num_threads(args.threads)
+            index = Bf16ExactIndex(xb)
         else:
             index = faiss.index_factory(args.dim, factory, faiss.METRIC_INNER_PRODUCT)
         if not getattr(index, "is_trained", True):
             sample = np.random.default_rng(1).choice(len(xb), min(args.train_size, len(xb)),
                                                      replace=False)
             index.train(xb[np.sort(sample)])
-        if isinstance(index, TorchBF16Search):
-            per_descriptor = 6.0 * args.dim  # the bf16 copy and the fp32 descriptors
+        if isinstance(index, Bf16ExactIndex):
+            per_descriptor = float(index.fp32.element_size() * index.fp32.shape[1]
+                                   + index.bf16.element_size() * index.bf16.shape[1])
         else:
             index.add(xb)
             per_descriptor = index_size(index) / len(xb)
@@ -249,6 +223,9 @@ def main() -> None:
             rows.append(Row(label, build, per_descriptor, batched, single, agreement,
                             float(near.mean())))
             print(f"  {format_row(rows[-1])}", flush=True)
+        if isinstance(index, Bf16ExactIndex):
+            print(f"  {name}: {index.stats.certified} queries answered by the checked bf16 "
+                  f"shortlist, {index.stats.fallback} searched with FAISS flat", flush=True)
         del index
     print(f"\n{HEADER}")
     for r in rows:

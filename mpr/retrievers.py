@@ -57,10 +57,33 @@ class IVFRetriever(FaissRetriever):
     kind = "ivf"
 
 
-CORE_RETRIEVERS: dict[str, type[FaissRetriever]] = {
+class Bf16ExactRetriever:
+    """Exact search from a bf16 shortlist checked against its error bound (queries that fail
+    the check go to FAISS flat): :mod:`mpr.evaluation.bf16_search`. Faster than ``faiss_flat``
+    on CPUs with AMX-bf16 for large databases; ``group`` rows per group, ``groups`` groups
+    searched exactly per query."""
+
+    name = "bf16_exact"
+
+    def __init__(self, group: int = 16, groups: int = 8) -> None:
+        if int(group) < 1 or int(groups) < 1:
+            raise MprError(f"bf16_exact: group and groups must be >= 1, got {group}, {groups}")
+        self.group, self.groups = int(group), int(groups)
+
+    def search(self, database: np.ndarray, queries: np.ndarray, k: int) -> Neighbours:
+        from .evaluation.bf16_search import Bf16ExactIndex
+        from .evaluation.retrieval import checked_pair, ordered
+
+        database, queries = checked_pair(database, queries)
+        dist, rows = Bf16ExactIndex(database, self.group, self.groups).search(queries, k)
+        return ordered(rows, dist)
+
+
+CORE_RETRIEVERS: dict[str, type] = {
     "faiss_flat": FlatRetriever,
     "faiss_hnsw": HNSWRetriever,
     "faiss_ivf": IVFRetriever,
+    "bf16_exact": Bf16ExactRetriever,
 }
 
 

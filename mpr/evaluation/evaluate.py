@@ -165,6 +165,7 @@ def evaluate(
             run_id=tracker.run_id,
             precision_requested=choice.requested,
             precision_reason=choice.reason,
+            retriever=chosen_retriever(settings),
         )
         db_ids: dict[str, list[str]] = {}
         with folder.open():

@@ -65,12 +65,18 @@ class EvalReport:
     database_xy: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     precision_requested: str = ""  # fp32 | bf16 | auto ("" where unknown)
     precision_reason: str = ""  # why ``precision`` ran
+    retriever: dict[str, Any] = field(default_factory=dict)  # the search that ran (its config)
 
     def precision_line(self) -> str:
         """``precision: bf16 (auto: <reason>)``: which precision ran and why."""
         why = self.precision_reason or "as asked"
         prefix = "auto: " if self.precision_requested == "auto" else ""
-        return f"precision: {self.precision} ({prefix}{why})"
+        line = f"precision: {self.precision} ({prefix}{why})"
+        if self.retriever:
+            settings = ", ".join(f"{k} {v}" for k, v in self.retriever.items() if k != "name")
+            line += f"; retriever: {self.retriever['name']}"
+            line += f" ({settings})" if settings else ""
+        return line
 
     def result(self, split: str, key: str = "") -> VariantResult:
         for r in self.results:
@@ -114,6 +120,7 @@ class EvalReport:
             "precision": self.precision,
             "precision_requested": self.precision_requested,
             "precision_reason": self.precision_reason,
+            "retriever": dict(self.retriever),
             "checkpoint": self.checkpoint,
             "run_id": self.run_id,
             "output_dir": str(self.output_dir),

@@ -13,7 +13,15 @@ import numpy as np
 from ..errors import MprError
 from ..settings import INDEXES
 
-__all__ = ["INDEXES", "Neighbours", "RetrievalError", "build_index", "search"]
+__all__ = [
+    "INDEXES",
+    "Neighbours",
+    "RetrievalError",
+    "build_index",
+    "checked_pair",
+    "ordered",
+    "search",
+]
 
 
 class RetrievalError(MprError):
@@ -43,6 +51,20 @@ def _as_matrix(name: str, x: np.ndarray) -> np.ndarray:
     if not np.isfinite(x).all():
         raise RetrievalError(f"{name} descriptors contain NaN or inf values")
     return x
+
+
+def checked_pair(database: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both as contiguous float32 matrices of one width, the database not empty."""
+    queries = _as_matrix("query", queries)
+    database = _as_matrix("database", database)
+    if len(database) == 0:
+        raise RetrievalError("the database is empty: nothing to retrieve from")
+    if queries.shape[1] != database.shape[1]:
+        raise RetrievalError(
+            f"query descriptors have {queries.shape[1]} dimensions but the database has "
+            f"{database.shape[1]}"
+        )
+    return database, queries
 
 
 def build_index(database: np.ndarray, kind: str = "flat"):  # -> faiss.Index
@@ -80,15 +102,7 @@ def search(
 
     Rows with equal distances are ordered by database index, so results are deterministic.
     """
-    queries = _as_matrix("query", queries)
-    database = _as_matrix("database", database)
-    if len(database) == 0:
-        raise RetrievalError("the database is empty: nothing to retrieve from")
-    if queries.shape[1] != database.shape[1]:
-        raise RetrievalError(
-            f"query descriptors have {queries.shape[1]} dimensions but the database has "
-            f"{database.shape[1]}"
-        )
+    database, queries = checked_pair(database, queries)
     k = max(1, min(int(k), len(database)))
     index = build_index(database, kind)
     dist_parts, idx_parts = [], []
@@ -98,9 +112,14 @@ def search(
         idx_parts.append(i)
     dist = np.concatenate(dist_parts) if dist_parts else np.zeros((0, k), np.float32)
     idx = np.concatenate(idx_parts) if idx_parts else np.zeros((0, k), np.int64)
+    return ordered(idx, dist)
+
+
+def ordered(idx: np.ndarray, dist: np.ndarray) -> Neighbours:
+    """Neighbours nearest first, equal distances by database row, missing entries (-1) last:
+    the same order whichever search found them."""
     idx = idx.astype(np.int64)
     dist = np.where(idx < 0, np.inf, dist).astype(np.float32)
-    # Deterministic tie order: by distance, then database index (missing entries last).
     order = np.lexsort((np.where(idx < 0, np.iinfo(np.int64).max, idx), dist), axis=1)
     idx = np.take_along_axis(idx, order, axis=1)
     dist = np.take_along_axis(dist, order, axis=1)
