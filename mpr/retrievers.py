@@ -69,14 +69,28 @@ class Bf16ExactRetriever:
         if int(group) < 1 or int(groups) < 1:
             raise MprError(f"bf16_exact: group and groups must be >= 1, got {group}, {groups}")
         self.group, self.groups = int(group), int(groups)
+        self._index: Any = None  # the index of the last database searched
+        self._key: tuple[Any, ...] = ()
 
     def search(self, database: np.ndarray, queries: np.ndarray, k: int) -> Neighbours:
         from .evaluation.bf16_search import Bf16ExactIndex
         from .evaluation.retrieval import checked_pair, ordered
 
         database, queries = checked_pair(database, queries)
-        dist, rows = Bf16ExactIndex(database, self.group, self.groups).search(queries, k)
+        key = _array_key(database)
+        if self._index is None or key != self._key:
+            # built once per database: the queries of every condition, or one query at a time
+            # from a place database, reuse its bf16 copy
+            self._index, self._key = Bf16ExactIndex(database, self.group, self.groups), key
+        dist, rows = self._index.search(queries, k)
         return ordered(rows, dist)
+
+
+def _array_key(x: np.ndarray) -> tuple[Any, ...]:
+    """Which array ``x`` is (its buffer and shape) and a sample of its rows, so that a new
+    array, or one whose sampled rows changed, is indexed again."""
+    picks = np.linspace(0, len(x) - 1, num=min(len(x), 64)).astype(np.int64)
+    return (x.__array_interface__["data"][0], x.shape, hash(x[picks].tobytes()))
 
 
 CORE_RETRIEVERS: dict[str, type] = {

@@ -88,6 +88,29 @@ def test_the_retriever_from_the_registry_caps_k_and_orders_ties() -> None:
     np.testing.assert_array_equal(found.indices, search(db, q, 5).indices)
 
 
+def test_the_index_is_built_once_per_database(monkeypatch: pytest.MonkeyPatch) -> None:
+    import mpr.evaluation.bf16_search as bf16_search
+
+    built: list[int] = []
+    real = bf16_search.Bf16ExactIndex.__init__
+
+    def counting(self: Bf16ExactIndex, database: np.ndarray, *a: object) -> None:
+        built.append(len(database))
+        real(self, database, *a)
+
+    monkeypatch.setattr(bf16_search.Bf16ExactIndex, "__init__", counting)
+    retriever = build_retriever(get_registries(), {"name": "bf16_exact"})
+    db, q = drive(300, 16, seed=3)
+    for row in q[:3]:
+        retriever.search(db, row[None], 1)  # one query at a time: one index
+    assert built == [300]
+    db[0] = db[1]  # changed in place: indexed again, and the change is seen
+    assert retriever.search(db, db[1][None], 2).indices.tolist() == [[0, 1]]
+    grown = np.concatenate([db, q[:1]])
+    assert retriever.search(grown, q[:1], 1).indices.tolist() == [[300]]
+    assert built == [300, 300, 301]
+
+
 def test_bad_settings_are_named() -> None:
     with pytest.raises(Exception, match="bf16_exact: group and groups must be >= 1"):
         build_retriever(get_registries(), {"name": "bf16_exact", "group": 0})
