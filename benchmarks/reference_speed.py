@@ -170,7 +170,8 @@ def bench_inference(ref: Reference, model: nn.Module, batch: int, iters: int,
     if compile_model:
         start = time.perf_counter()
         compiled = prepare_for_inference(model, cpu, "auto", sample=inputs, compile=True)
-        print(f"  torch.compile: {time.perf_counter() - start:.1f} s ({compiled.compile_note})")
+        print(f"  torch.compile: {time.perf_counter() - start:.1f} s ({compiled.compile_note}); "
+              f"vs reference fp32 cosine {output_cosine(want, compiled(inputs)):.6f}")
         cases[f"mpr auto ({compiled.precision}) + torch.compile"] = lambda: compiled(inputs)
     with torch.no_grad():
         seconds = alternate(cases, warmup=1 if batch > 4 else 3, iters=iters)

@@ -86,7 +86,9 @@ class PlaceModel:
 
     ``network`` is the ``torch.nn.Module`` (``mpr.model.PlaceRecognitionModel``); ``spec`` the
     run spec it was built from. The network runs in eval mode on ``device`` at ``precision``
-    (``fp32`` | ``bf16`` | ``auto``, see ``mpr.fastpath``).
+    (``fp32`` | ``bf16`` | ``auto``, see ``mpr.fastpath``); ``compile=True`` also runs it
+    through ``torch.compile`` (seconds to compile on the first call, then the fastest path
+    for one frame at a time: see the README's "Measured figures").
     """
 
     def __init__(
@@ -99,6 +101,7 @@ class PlaceModel:
         epoch: int | None = None,
         device: str | None = None,
         precision: str | None = None,
+        compile: bool = False,
     ) -> None:
         from .devices import prepare_model, resolve_device
         from .fastpath import check_inference_precision
@@ -111,6 +114,7 @@ class PlaceModel:
         self.epoch = epoch
         self.device = resolve_device(device or spec.run.device)
         self.precision = check_inference_precision(precision or spec.run.precision)
+        self.compile = bool(compile)
         self.network = prepare_model(network, self.device).eval()
         self.representations = build_representations(spec)
         self.renderer = Renderer(
@@ -228,7 +232,9 @@ class PlaceModel:
         from .fastpath import prepare_for_inference
 
         if self._runner is None:
-            self._runner = prepare_for_inference(self.network, self.device, self.precision)
+            self._runner = prepare_for_inference(
+                self.network, self.device, self.precision, compile=self.compile
+            )
         out = self._runner(images)
         return {k: v.detach().float().cpu().numpy() for k, v in out.items()}
 
@@ -387,6 +393,7 @@ def load(
     overrides: Sequence[str] = (),
     device: str | None = None,
     precision: str | None = None,
+    compile: bool = False,
     tracking_uri: str | None = None,
     registries: Registries | None = None,
 ) -> PlaceModel:
@@ -399,10 +406,11 @@ def load(
     ``tracking_uri``, else ``$MLFLOW_TRACKING_URI``, else ``sqlite:///mlflow.db``) or a
     downloaded MLflow model folder. ``overrides`` are ``--set`` style ``key=value`` strings
     applied to the recipe (e.g. ``data.test.town.root=/data/drive``); ``device`` and
-    ``precision`` default to the recipe's.
+    ``precision`` default to the recipe's; ``compile`` runs the network through
+    ``torch.compile`` (see :class:`PlaceModel`).
     """
     reg = _registries(registries)
-    kw = {"device": device, "precision": precision}
+    kw = {"device": device, "precision": precision, "compile": compile}
     if not isinstance(source, (str, Path)):
         return _from_recipe(source, overrides, reg, **kw)
     text = str(source)

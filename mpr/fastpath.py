@@ -9,12 +9,15 @@ reference_speed.py``): bf16 pays off there only when three things come together,
 - **bf16 weights made once**: autocast casts every weight again on every call (the NetVLAD
   projection alone is 10 M values, read in fp32 and written in bf16 per frame at batch 1);
 - **batch norms folded into the convolutions** they follow (one pass over each feature map
-  fewer).
+  fewer);
+- **components simplified** where they offer it (``simplify_for_inference()``: the ResNet
+  stem of the paper's model sums its weights over the three copies of the one-channel BEV
+  that the reference feeds it, instead of copying the input three times).
 
-``torch.compile`` (inductor, weights frozen as constants) fuses the rest (ReLU and residual
-adds into the convolutions, the stem's pool) for about another 1.7x, after a compilation of
-25-55 s on an idle 2-core machine (minutes on a busy one): it is offered (``compile=True``),
-not chosen for you.
+``torch.compile`` (inductor, weights frozen as constants, so that oneDNN gets them pre-packed
+and the ReLUs and residual adds fused into the convolutions) gives about another 1.7x (paper-
+size model, batch 1: 28.6 -> 16.8 ms), after a compilation of 10-14 s on an idle 2-core
+machine (more on a busy one): it is offered (``compile=True``), not chosen for you.
 
 ``precision: auto`` picks bf16 where the CPU has AMX-BF16 or the GPU supports bf16 *and* the
 model's bf16 outputs on its first batch match fp32 (cosine >= :data:`COSINE_THRESHOLD` for every
@@ -158,6 +161,18 @@ def fold_batch_norms(model: nn.Module, pairs: list[tuple[str, str]]) -> int:
         parent, name = _parent_and_name(model, bn_path)
         setattr(parent, name, nn.Identity())
     return len(pairs)
+
+
+def simplify_for_inference(model: nn.Module) -> int:
+    """Let every module of ``model`` that offers ``simplify_for_inference()`` rewrite itself
+    into an equivalent that computes less (e.g. a ResNet stem fed repeated input channels
+    sums its weights instead); returns how many did. Runs on the fast path's copy only."""
+    done = 0
+    for module in model.modules():
+        simplify = getattr(module, "simplify_for_inference", None)
+        if callable(simplify) and simplify():
+            done += 1
+    return done
 
 
 def cast_weights(model: nn.Module, dtype: torch.dtype = torch.bfloat16) -> int:
@@ -305,6 +320,12 @@ class InferenceModel:
         with torch.no_grad():
             prepared = copy.deepcopy(self.original).eval()
             pairs, want = conv_bn_pairs(prepared, sample)  # want: the fp32 outputs
+            simplified = copy.deepcopy(prepared)
+            if simplify_for_inference(simplified) and (
+                output_cosine(want, simplified(sample)) >= FOLD_COSINE
+            ):
+                prepared = simplified
+                pairs, _ = conv_bn_pairs(prepared, sample)
             if pairs:
                 folded = copy.deepcopy(prepared)
                 fold_batch_norms(folded, pairs)
@@ -352,7 +373,7 @@ class InferenceModel:
         """Replace the runner by ``torch.compile`` of the module (weights frozen); on any
         compiler failure keep the eager module and say why in ``compile_note``."""
         module = self.module if self.module is not self.original else copy.deepcopy(self.module)
-        compiled = torch.compile(module.eval(), dynamic=False, options={"freezing": True})
+        compiled = _frozen(torch.compile(module.eval(), dynamic=False))
         inputs = self.inputs(batch)
         eager, self._runner = self._runner, compiled
         try:
@@ -364,6 +385,20 @@ class InferenceModel:
             return
         self._compiled_batch = next(iter(inputs.values())).shape[0] if inputs else 0
         self.compile_note = "torch.compile (inductor, frozen weights)"
+
+
+def _frozen(compiled: Callable[..., Any]) -> Callable[..., Any]:
+    """``compiled`` called with inductor's weight freezing on, so that every compilation it
+    makes (the first call, a new batch size) treats the weights as constants: that is what
+    lets inductor pre-pack them for oneDNN and fuse ReLUs and residual adds into the
+    convolutions. ``torch.compile(options={"freezing": True})`` did not reach that pass."""
+    from torch._inductor import config
+
+    def run(*args: Any, **kwargs: Any) -> Any:
+        with config.patch(freezing=True):
+            return compiled(*args, **kwargs)
+
+    return run
 
 
 def prepare_for_inference(

@@ -165,6 +165,35 @@ def test_paper_model_bf16_descriptors_match_fp32(amx: None) -> None:
     got = runner(batch)
     assert set(got) == {"fusion", "radar", "descriptor"}
     assert output_cosine(want, got) >= COSINE_THRESHOLD
+    # the stems sum their weights over the reference's three input copies instead
+    stems = [enc.conv1 for enc in runner.module.encoders.values()]
+    assert [c.in_channels for c in stems] == [1, 1] and model.encoders["lidar"].repeat_input == 3
+
+
+def test_a_resnet_stem_fed_repeated_input_folds_it_into_its_weights() -> None:
+    from mpr_resnet.encoder import ResNetEncoder
+
+    torch.manual_seed(0)
+    encoder = ResNetEncoder(depth=18, stages=2, width=8, in_channels=2, repeat_input=3).eval()
+    x = torch.rand(2, 2, 32, 64)
+    with torch.no_grad():
+        want = encoder(x)
+        assert encoder.simplify_for_inference() and not encoder.simplify_for_inference()
+        got = encoder(x)
+    assert encoder.conv1.weight.shape[1] == 2 and encoder.repeat_input == 1
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+
+
+def test_compiling_freezes_the_weights_so_onednn_gets_them_packed(amx: None) -> None:
+    from torch._dynamo.utils import counters
+
+    counters.clear()
+    runner = prepare_for_inference(ConvNet().eval(), CPU, "bf16", sample=image_batch(2),
+                                   compile=True)  # fmt: skip
+    if "failed" in runner.compile_note:
+        pytest.skip(runner.compile_note)
+    # only weights that are constants of the graph are packed (and ReLUs fused into them)
+    assert counters["inductor"]["mkldnn_conv_weight_pack_matcher_count"] >= 3
 
 
 @pytest.mark.slow

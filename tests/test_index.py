@@ -104,6 +104,18 @@ def test_load_reads_a_checkpoint_a_recipe_and_a_run_folder(
         mpr.load(tmp_path / "cache" if (tmp_path / "cache").is_dir() else tmp_path)
 
 
+def test_a_compiled_model_describes_as_the_eager_one(checkpoint: Path) -> None:
+    frame = toys.LoopDataset(frames=24).load("0-003")
+    want = mpr.load(checkpoint).describe(frame)
+    compiled = mpr.load(checkpoint, compile=True)
+    got = compiled.describe(frame)
+    note = compiled._runner.compile_note
+    if "failed" in note:
+        pytest.skip(note)
+    assert note.startswith("torch.compile") and compiled.compile
+    np.testing.assert_allclose(got, want, atol=1e-5)
+
+
 def test_describe_takes_frames_sensor_dicts_and_point_arrays(checkpoint: Path) -> None:
     model = mpr.load(checkpoint)
     frame = toys.LoopDataset(frames=24).load("0-003")

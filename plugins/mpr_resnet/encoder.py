@@ -143,6 +143,21 @@ class ResNetEncoder(nn.Module):
         """The kept stages, in order."""
         return [getattr(self, f"layer{i + 1}") for i in range(self.stages)]
 
+    def simplify_for_inference(self) -> bool:
+        """Fold the repeated input into the stem (a convolution of R copies of x is one of x
+        with the R weight slices summed); True when something changed. The fast inference
+        path calls it on its copy of the model; training never does."""
+        if self.repeat_input == 1:
+            return False
+        weight = self.conv1.weight.detach()
+        out, channels, kh, kw = weight.shape
+        single = channels // self.repeat_input
+        summed = weight.view(out, self.repeat_input, single, kh, kw).sum(1)
+        self.conv1.weight = nn.Parameter(summed, requires_grad=False)
+        self.conv1.in_channels = single
+        self.repeat_input = 1
+        return True
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.repeat_input > 1:
             x = x.repeat(1, self.repeat_input, 1, 1)
