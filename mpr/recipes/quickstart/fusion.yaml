@@ -10,7 +10,7 @@ sensors:
   lidar:
     # 64 range rows x 256 azimuth columns over 60 m (the paper: 200 x 900 over 80 m).
     representation: {name: polar_bev, rows: 64, cols: 256, max_range: 60.0, z_min: -1.5}
-    # circular azimuth padding: a turn by a multiple of the total stride (8 columns) gives the
+    # circular azimuth padding: a turn by a multiple of the total stride (16 columns) gives the
     # same descriptor (lrfusionpr/base keeps the reference's zero padding)
     encoder: {name: resnet, depth: 18, stages: 3, width: 16, azimuth_padding: circular}
   radar:
