@@ -84,6 +84,8 @@ class EvalSettings:
     batch_size: int = 32
     top_k_saved: int = 20  # top-k ids per query in the per-query CSV
     rotate: tuple[float, ...] = ()  # degrees; empty = no rotation study
+    # degrees: the database is also described turned by each (its best-matching turn counts)
+    database_rotations: tuple[float, ...] = ()
     query_augmentations: tuple[Mapping[str, Any], ...] = ()  # augmentation configs
 
 

@@ -306,6 +306,9 @@ class RunSpec:
         for key in ("train", "eval", "tracking"):
             if full or self._has(key):
                 out[key] = to_mapping(getattr(self, key), None if full else self._given(key))
+        if "eval" in out and not self.eval.database_rotations:
+            # left out when empty even in full: older recipes keep their fingerprints
+            out["eval"].pop("database_rotations", None)
         return _ordered(out, self.given)
 
     def to_yaml(self, full: bool = False) -> str:

@@ -272,6 +272,33 @@ def test_rotation_rows_rounded_and_honest(world: Path, tmp_path: Path) -> None:
     assert [label for label, _ in report.rows()][1].strip() == "rot 60 deg"
 
 
+def test_a_database_described_turned_too_counts_each_frame_at_its_nearest_copy(
+    world: Path, tmp_path: Path
+) -> None:
+    recipe = make_recipe(world, tmp_path)
+    plain = evaluate(spec(recipe), rotate=[60], splits=["A"], track=False,
+                     output_dir=tmp_path / "plain")  # fmt: skip
+    recipe["eval"]["database_rotations"] = [0, 60, 60, 360]  # one turn: 60 degrees
+    turned = evaluate(spec(recipe), rotate=[60], splits=["A"], track=False,
+                      output_dir=tmp_path / "turned")  # fmt: skip
+    assert any("database is also described turned by 60 deg" in n for n in turned.notes)
+    rows = len(plain.database_xy["A"])
+    for a, b in zip(plain.results, turned.results, strict=True):
+        got, d = b.neighbours.indices, b.neighbours.distances
+        assert ((got >= 0) & (got < rows)).all()  # database rows, not copies
+        assert all(len(set(r)) == len(r) for r in got.tolist())  # each row once
+        # more candidates per row: the nearest can only come closer
+        assert (d[:, 0] <= a.neighbours.distances[:, 0] + 1e-6).all()
+    # queries turned by 60 degrees find some database frames nearer at their turned copy
+    nearer = turned.results[1].neighbours.distances[:, 0] < (
+        plain.results[1].neighbours.distances[:, 0] - 1e-6
+    )
+    assert nearer.any()
+    assert "database_rotations" not in spec(make_recipe(world, tmp_path)).to_mapping(full=True)[
+        "eval"
+    ]  # left out when empty: older recipes keep their study fingerprints
+
+
 @pytest.mark.parametrize("rep", ["evaltest_polar", "evaltest_cartesian"])
 def test_rotated_images_match_rendering_rotated_raw_data(
     world: Path, tmp_path: Path, rep: str

@@ -42,3 +42,18 @@ def test_bad_input() -> None:
         search(db, np.full((1, 4), np.nan, np.float32), 1)
     with pytest.raises(RetrievalError, match="valid: flat, hnsw, ivf"):
         search(db, np.zeros((1, 4), np.float32), 1, kind="lsh")
+
+
+def test_copies_of_a_database_row_count_once_at_the_nearest() -> None:
+    from mpr.evaluation.retrieval import Neighbours, merge_copies
+
+    # 3 rows x 2 copies: index c * 3 + r; query 0 finds row 1 twice, then rows 2 and 0
+    found = Neighbours(
+        indices=np.array([[4, 1, 2, 3, 0, 5], [5, 2, -1, -1, -1, -1]]),
+        distances=np.array([[0.1, 0.2, 0.3, 0.4, 0.5, 0.6], [0.1, 0.2] + [np.inf] * 4],
+                           np.float32),
+    )  # fmt: skip
+    merged = merge_copies(found, rows=3, k=3)
+    assert merged.indices.tolist() == [[1, 2, 0], [2, -1, -1]]
+    np.testing.assert_allclose(merged.distances[0], [0.1, 0.3, 0.4])
+    assert np.isinf(merged.distances[1, 1:]).all()

@@ -28,7 +28,14 @@ from .loading import load_model
 from .metrics import evaluate_matches, percent_n
 from .outputs import OutputFolder, save_outputs, write_results
 from .results import EvalReport, VariantResult
-from .variants import QueryVariant, plan_variants, variant_memo_key, variant_view
+from .retrieval import merge_copies
+from .variants import (
+    QueryVariant,
+    database_turns,
+    plan_variants,
+    variant_memo_key,
+    variant_view,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..fastpath import PrecisionChoice
@@ -259,16 +266,28 @@ def _evaluate_split(
         return distributed.gather_rows(ids, compute, f"{label} {what}")
 
     retriever = build_retriever(spec.registries, chosen_retriever(settings))
+    turns, turn_notes = database_turns(settings, pipeline.renderer)
+    report.notes.extend(n for n in turn_notes if n not in report.notes)
+    copies = 1 + len(turns)
     for prec in precisions:
         suffix = "" if prec == precisions[0] else f" ({prec})"
         db_desc = descriptors(pipeline, db_ids, f"database{suffix}", prec)
+        if turns:  # every database frame also turned: its best-matching copy counts
+            db_desc = np.concatenate([db_desc] + [
+                descriptors(ViewImages(pipeline, variant_view(turn, spec.registries),
+                                       int(spec.run.seed)),
+                            db_ids, f"database {turn.label}{suffix}", prec)
+                for turn in turns
+            ])  # fmt: skip
         for variant in variants if prec == precisions[0] else variants[:1]:
             view = variant_view(variant, spec.registries)
             source = ViewImages(pipeline, view, int(spec.run.seed),
                                 memo_key=variant_memo_key(variant))
             what = "queries" if variant.clear else f"queries {variant.label}"
             q_desc = descriptors(source, q_ids, what + suffix, prec)
-            found = retriever.search(db_desc, q_desc, k)
+            found = retriever.search(db_desc, q_desc, k * copies)
+            if copies > 1:
+                found = merge_copies(found, len(db_ids), k)
             metrics, correct = evaluate_matches(
                 found.indices,
                 found.distances,

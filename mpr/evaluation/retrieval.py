@@ -19,6 +19,7 @@ __all__ = [
     "RetrievalError",
     "build_index",
     "checked_pair",
+    "merge_copies",
     "ordered",
     "search",
 ]
@@ -123,4 +124,20 @@ def ordered(idx: np.ndarray, dist: np.ndarray) -> Neighbours:
     order = np.lexsort((np.where(idx < 0, np.iinfo(np.int64).max, idx), dist), axis=1)
     idx = np.take_along_axis(idx, order, axis=1)
     dist = np.take_along_axis(dist, order, axis=1)
+    return Neighbours(indices=idx, distances=dist)
+
+
+def merge_copies(found: Neighbours, rows: int, k: int) -> Neighbours:
+    """Neighbours searched in a database of several descriptors per row (copy ``c`` of row
+    ``r`` at index ``c * rows + r``) as rows: each row once, at its nearest copy, the first
+    ``k`` (-1 / inf where fewer)."""
+    k = max(1, min(int(k), rows))
+    idx = np.full((len(found.indices), k), -1, np.int64)
+    dist = np.full((len(found.indices), k), np.inf, np.float32)
+    for q, (got, d) in enumerate(zip(found.indices, found.distances, strict=True)):
+        valid = got >= 0
+        owner, first = np.unique(got[valid] % rows, return_index=True)
+        order = np.argsort(first, kind="stable")[:k]  # nearest first, as searched
+        idx[q, : len(order)] = owner[order]
+        dist[q, : len(order)] = d[valid][first[order]]
     return Neighbours(indices=idx, distances=dist)

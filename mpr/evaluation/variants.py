@@ -156,6 +156,29 @@ def plan_variants(
     return variants, notes
 
 
+def database_turns(
+    settings: EvalSettings, renderer: Renderer
+) -> tuple[list[QueryVariant], list[str]]:
+    """The turns ``eval.database_rotations`` asks the database to be described at as well
+    (rounded as query rotations are; whole turns and repeats left out), and notes."""
+    turns: list[QueryVariant] = []
+    notes: list[str] = []
+    seen: set[str] = set()
+    for deg in settings.database_rotations:
+        turn, note = rotation_variant(float(deg), renderer)
+        if is_whole_turn(turn.angle) or turn.key in seen:
+            continue
+        seen.add(turn.key)
+        turns.append(turn)
+        if note:
+            notes.append(f"eval.database_rotations: {note}")
+    if turns:
+        shown = ", ".join(f"{math.degrees(t.angle):g}" for t in turns)
+        notes.append(f"the database is also described turned by {shown} deg; each database "
+                     "frame counts at its nearest copy")
+    return turns, notes
+
+
 def variant_view(variant: QueryVariant, registries: Registries) -> View:
     """The view that renders a variant's queries (its augmentations built)."""
     augmentations = tuple(registries.augmentations.build(dict(c)) for c in variant.augmentations)
