@@ -18,6 +18,15 @@ recipes:
   # the fusion half weighted 0.5
   - {recipe: study/lrfusionpr_weighted, label: lrfusionpr_weighted,
      row: LRFusionPR with the fusion half x 0.5}
+  # the same trainings again, the database also described at three sub-stride turns
+  - {recipe: study/lidar_only_db_turns, label: lidar_only_db_turns,
+     row: LiDAR only + database turns}
+  - {recipe: study/radar_only_db_turns, label: radar_only_db_turns,
+     row: radar only + database turns}
+  - {recipe: study/lrfusionpr_db_turns, label: lrfusionpr_db_turns,
+     row: LRFusionPR + database turns}
+  - {recipe: study/lrfusionpr_weighted_db_turns, label: lrfusionpr_weighted_db_turns,
+     row: LRFusionPR x 0.5 + database turns}
   - {recipe: study/lidar_only, label: lidar_only_untrained, row: LiDAR only untrained,
      untrained: true}
   - {recipe: study/radar_only, label: radar_only_untrained, row: radar only untrained,

@@ -1,0 +1,9 @@
+# `study/lrfusionpr` searched with its database also described turned by a quarter, a half and
+# three quarters of the encoders' stride (16 of the LiDAR's 256 columns, 8 of the radar's 128:
+# 22.5 degrees); each database frame counts at its nearest copy. Training ignores evaluation
+# settings, so `mpr study study` evaluates this from the same trainings as `study/lrfusionpr`
+# (README, "Rotation"; docs/evaluation.md).
+extends: study/lrfusionpr
+name: study-lrfusionpr-db-turns
+eval:
+  database_rotations: [5.625, 11.25, 16.875]
