@@ -253,20 +253,25 @@ def figure(kind: str, res: Results, path: Path) -> Path | None:
     import matplotlib.pyplot as plt
 
     xs = [res.conditions[c][1] or 0.0 for c in columns]
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    lines = [(recipe, row, split) for recipe, (row, _) in res.recipes.items()
+             for split in res.splits]  # fmt: skip
+    # one colour and marker per line (tab10 repeats after ten), the legend beside the axes
+    colours = plt.get_cmap("tab10" if len(lines) <= 10 else "tab20")
+    markers = "os^Dv<>PXh"
+    fig, ax = plt.subplots(figsize=(9.6 if len(lines) > 6 else 6.4, 4.0))
     try:
-        for recipe, (row, _) in res.recipes.items():
-            for split in res.splits:
-                stats = [mean_std(v) if v else (math.nan, None)
-                         for v in (res.values(recipe, c, split, "ar1") for c in columns)]
-                means = [m for m, _ in stats]
-                errs = [s or 0.0 for _, s in stats]
-                name = row if len(res.splits) == 1 else f"{row} ({split})"
-                line = ax.errorbar(xs, means, yerr=errs, marker="o", capsize=3, label=name)
-                clear = res.values(recipe, "clear", split, "ar1")
-                if kind == "fog" and clear:  # the clear queries' AR@1 as a dashed level
-                    ax.axhline(statistics.fmean(clear), linestyle="--", linewidth=1,
-                               color=line.lines[0].get_color())
+        for i, (recipe, row, split) in enumerate(lines):
+            stats = [mean_std(v) if v else (math.nan, None)
+                     for v in (res.values(recipe, c, split, "ar1") for c in columns)]
+            means = [m for m, _ in stats]
+            errs = [s or 0.0 for _, s in stats]
+            name = row if len(res.splits) == 1 else f"{row} ({split})"
+            line = ax.errorbar(xs, means, yerr=errs, marker=markers[i % len(markers)],
+                               capsize=3, label=name, color=colours(i % colours.N))
+            clear = res.values(recipe, "clear", split, "ar1")
+            if kind == "fog" and clear:  # the clear queries' AR@1 as a dashed level
+                ax.axhline(statistics.fmean(clear), linestyle="--", linewidth=1,
+                           color=line.lines[0].get_color())
         if kind == "fog":
             ax.set_xscale("log")
             ax.invert_xaxis()
@@ -277,7 +282,10 @@ def figure(kind: str, res: Results, path: Path) -> Path | None:
         ax.set_ylabel("AR@1 (%)")
         ax.set_title(f"{title} ({len(res.seeds)} seed{'s' if len(res.seeds) != 1 else ''})")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize="small")
+        if len(lines) > 6:
+            ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        else:
+            ax.legend(fontsize="small")
         fig.tight_layout()
         fig.savefig(path, dpi=120)
     finally:
