@@ -320,12 +320,12 @@ class InferenceModel:
         with torch.no_grad():
             prepared = copy.deepcopy(self.original).eval()
             pairs, want = conv_bn_pairs(prepared, sample)  # want: the fp32 outputs
-            simplified = copy.deepcopy(prepared)
-            if simplify_for_inference(simplified) and (
-                output_cosine(want, simplified(sample)) >= FOLD_COSINE
-            ):
-                prepared = simplified
-                pairs, _ = conv_bn_pairs(prepared, sample)
+            if simplify_for_inference(prepared):  # in place: ``prepared`` is a copy
+                simple_pairs, got = conv_bn_pairs(prepared, sample)
+                if output_cosine(want, got) >= FOLD_COSINE:
+                    pairs = simple_pairs
+                else:  # not the same model after all: start again from the original
+                    prepared = copy.deepcopy(self.original).eval()
             if pairs:
                 folded = copy.deepcopy(prepared)
                 fold_batch_norms(folded, pairs)
