@@ -120,6 +120,13 @@ def is_whole_turn(angle: float) -> bool:
     return abs(turns - round(turns)) < 1e-9
 
 
+def _turns(degrees: Sequence[float], renderer: Renderer) -> list[tuple[QueryVariant, str | None]]:
+    """(variant, rounding note or None) for each angle of ``degrees`` that turns at all, in
+    order, repeats kept."""
+    pairs = [rotation_variant(float(deg), renderer) for deg in degrees]
+    return [(variant, note) for variant, note in pairs if not is_whole_turn(variant.angle)]
+
+
 def plan_variants(
     settings: EvalSettings,
     renderer: Renderer,
@@ -133,14 +140,10 @@ def plan_variants(
     degrees is the clear row) is left out.
     """
     variants = [QueryVariant()]
-    notes: list[str] = []
     seen = {""}
-    for deg in settings.rotate if rotate is None else rotate:
-        variant, note = rotation_variant(float(deg), renderer)
-        if is_whole_turn(variant.angle):
-            continue
-        if note:
-            notes.append(note)
+    turns = _turns(settings.rotate if rotate is None else rotate, renderer)
+    notes = [note for _, note in turns if note]
+    for variant, _ in turns:
         if variant.key not in seen:
             seen.add(variant.key)
             variants.append(variant)
@@ -163,12 +166,9 @@ def database_turns(
     (rounded as query rotations are; whole turns and repeats left out), and notes."""
     turns: list[QueryVariant] = []
     notes: list[str] = []
-    seen: set[str] = set()
-    for deg in settings.database_rotations:
-        turn, note = rotation_variant(float(deg), renderer)
-        if is_whole_turn(turn.angle) or turn.key in seen:
+    for turn, note in _turns(settings.database_rotations, renderer):
+        if turn.key in {t.key for t in turns}:
             continue
-        seen.add(turn.key)
         turns.append(turn)
         if note:
             notes.append(f"eval.database_rotations: {note}")
