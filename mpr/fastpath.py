@@ -31,6 +31,7 @@ import contextlib
 import copy
 import logging
 import os
+import signal
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -391,12 +392,23 @@ def _frozen(compiled: Callable[..., Any]) -> Callable[..., Any]:
     """``compiled`` called with inductor's weight freezing on, so that every compilation it
     makes (the first call, a new batch size) treats the weights as constants: that is what
     lets inductor pre-pack them for oneDNN and fuse ReLUs and residual adds into the
-    convolutions. ``torch.compile(options={"freezing": True})`` did not reach that pass."""
+    convolutions. ``torch.compile(options={"freezing": True})`` did not reach that pass.
+
+    Ctrl-C (or SIGTERM) during a call is held until the call returns and raised then: landing
+    inside the compiler, it could be swallowed (a weakref callback prints "Exception ignored"
+    and the compilation goes on as if nothing happened). A second one raises at once."""
     from torch._inductor import config
 
+    from .signals import StopRequests, Terminated
+
     def run(*args: Any, **kwargs: Any) -> Any:
-        with config.patch(freezing=True):
-            return compiled(*args, **kwargs)
+        with StopRequests() as stop, config.patch(freezing=True):
+            out = compiled(*args, **kwargs)
+        if stop.signum == signal.SIGTERM:
+            raise Terminated(f"received signal {stop.signum}")
+        if stop.requested:
+            raise KeyboardInterrupt(f"received signal {stop.signum}")
+        return out
 
     return run
 

@@ -3,6 +3,7 @@ folding, bf16 weights, and the descriptors it gives against fp32."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -207,3 +208,23 @@ def test_compiled_runner_pads_a_short_last_batch(amx: None) -> None:
     got = runner(image_batch(3))
     assert got["descriptor"].shape == (3, 6)
     assert output_cosine(want, got) >= COSINE_THRESHOLD
+
+
+def test_ctrl_c_during_a_compiled_call_is_not_lost() -> None:
+    import os
+    import signal
+
+    from mpr.fastpath import _frozen
+
+    def swallowing_call() -> int:
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+        except KeyboardInterrupt:
+            pass  # what a weakref callback inside the compiler does with it
+        return 1
+
+    with pytest.raises(KeyboardInterrupt):
+        _frozen(swallowing_call)()
+    assert _frozen(lambda: 2)() == 2  # no signal: the result, and the handlers put back
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
