@@ -13,7 +13,8 @@ times the weight, the other parts with their recipe weights) and searched with t
 retriever. A row is what ``mpr eval --set branches.<name>.weight=W`` reports for the
 checkpoint (training ignores branch weights, so no training is needed to change one); weight
 0 leaves the other parts alone. It prints a Markdown table; ``--json`` also writes the
-numbers.
+numbers. It searches the database as described, unturned: for a recipe that sets
+``eval.database_rotations`` its rows are not what ``mpr eval`` reports.
 """
 
 from __future__ import annotations
