@@ -224,7 +224,8 @@ def test_ctrl_c_during_a_compiled_call_is_not_lost() -> None:
             pass  # what a weakref callback inside the compiler does with it
         return 1
 
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN in a run started in the background
     with pytest.raises(KeyboardInterrupt):
         _frozen(swallowing_call)()
     assert _frozen(lambda: 2)() == 2  # no signal: the result, and the handlers put back
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
