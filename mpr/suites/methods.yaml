@@ -1,15 +1,22 @@
-# The methods comparison on the quickstart town: the quickstart recipes and the baseline
-# methods that run on it (mpr/recipes/methods, all but the nuScenes-only AutoPlace), 3 seeds,
-# on clear queries, fog at 50 m visibility and queries rotated by 180 degrees. Non-learned
-# methods (Scan Context, Radar Scan Context, RaPlace) are not trained: every seed evaluates
-# the same model, so their spread is zero.
-name: study-methods
-description: every method on the quickstart town x 3 seeds, clear / fog 50 m / rotated
-synthesize: {preset: quickstart, seed: 0}
+# The methods comparison on the study town (`--preset study`: real sensor densities, 2.5 k
+# keyframes): the study's LRFusionPR recipes and every baseline method that runs on a scanning
+# radar town (mpr/recipes/methods, all but the nuScenes-only AutoPlace), 3 seeds, on clear
+# queries, fog at 50 and 30 m, snow and queries turned by 180 degrees. Every row reads the
+# study's splits (Sim01 database, Sim02 training queries, Sim03 test queries) and trains as
+# the study recipes do (3 epochs, lr halved after 2). Non-learned methods (Scan Context, Radar
+# Scan Context, RaPlace) are not trained: every seed evaluates the same model, so their spread
+# comes from the weather's own draws only. `methods_quickstart` is the same comparison on the
+# quickstart town, in a few minutes per method.
+name: methods
+description: every method on the study town x 3 seeds, clear / fog 50, 30 m / snow / 180 deg
+synthesize: {preset: study, seed: 0}
 recipes:
-  - {recipe: quickstart/fusion, label: lrfusionpr, row: LRFusionPR (quickstart)}
-  - {recipe: quickstart/lidar_only, label: lidar_only, row: LRFusionPR LiDAR only}
-  - {recipe: quickstart/radar_only, label: radar_only, row: LRFusionPR radar only}
+  - {recipe: study/lrfusionpr, label: lrfusionpr, row: LRFusionPR}
+  # the same trainings, searched with the fusion half x 0.5 and the database turned
+  - {recipe: study/lrfusionpr_weighted_db_turns, label: lrfusionpr_weighted_db_turns,
+     row: LRFusionPR x 0.5 + database turns}
+  - {recipe: study/lidar_only, label: lidar_only, row: LRFusionPR LiDAR only}
+  - {recipe: study/radar_only, label: radar_only, row: LRFusionPR radar only}
   - {recipe: methods/scan_context, label: scan_context, row: Scan Context}
   - {recipe: methods/radar_scan_context, label: radar_scan_context, row: Radar Scan Context}
   - {recipe: methods/raplace, label: raplace, row: RaPlace}
@@ -18,8 +25,20 @@ recipes:
   - {recipe: methods/bevplace, label: bevplace, row: BEVPlace++}
   - {recipe: methods/late_fusion, label: late_fusion, row: late fusion}
 seeds: [0, 1, 2]
+set:
+  data.cache: data/study/.mpr-cache
+  data.train:
+    {name: mulran, root: data/study, split: generic, part: train, test_centres: [],
+     database_sequences: [Sim01], query_sequences: [Sim02], val_fraction: 0.15}
+  data.test:
+    town:
+      {name: mulran, root: data/study, split: generic, part: test, test_centres: [],
+       database_sequences: [Sim01], query_sequences: [Sim03]}
+  train.epochs: 3
+  train.scheduler: {step_size: 2, gamma: 0.5}
 conditions:
   - clear
-  - fog: [50]
+  - fog: [50, 30]   # visibility in metres (the weather plugin's fog model)
+  - snow            # 1 mm/h of melted water
   - rotate: [180]
 tables: [methods]
