@@ -68,3 +68,30 @@ def test_a_plain_cnn_is_not_equivariant() -> None:
 def test_a_non_square_input_is_refused_for_quarter_turns() -> None:
     with pytest.raises(Exception, match="square"):
         RotationEquivariantEncoder(input_shape=(1, 32, 64))
+
+
+@pytest.mark.parametrize("side", [32, 33])
+@pytest.mark.parametrize("mode", ["train", "eval"])
+def test_the_resnet_backbone_is_exactly_equivariant(mode: str, side: int) -> None:
+    # the trunk alone is not (its strided grid moves under a turn), the maximum over the
+    # turns is, in training mode (batch statistics) too
+    torch.manual_seed(0)
+    enc = RotationEquivariantEncoder(backbone="resnet", stages=3, width=8,
+                                     input_shape=(1, side, side))
+    getattr(enc, mode)()
+    x = torch.rand(3, 1, side, side)
+    with torch.no_grad():
+        base = enc(x)
+        assert base.shape[:2] == (3, enc.out_channels)
+        for r in (1, 2, 3):
+            turned = enc(torch.rot90(x, r, dims=(2, 3)))
+            torch.testing.assert_close(turned, torch.rot90(base, r, dims=(2, 3)),
+                                       rtol=0, atol=0)
+        trunk = enc.cnn.eval()
+        assert not torch.allclose(trunk(torch.rot90(x, 1, (2, 3))),
+                                  torch.rot90(trunk(x), 1, (2, 3)), atol=1e-4)
+
+
+def test_an_unknown_backbone_is_named() -> None:
+    with pytest.raises(Exception, match="backbone must be one of conv, resnet, got 'vgg'"):
+        RotationEquivariantEncoder(backbone="vgg", input_shape=(1, 33, 33))  # type: ignore[arg-type]

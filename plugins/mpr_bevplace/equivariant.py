@@ -49,8 +49,8 @@ class RotationEquivariantEncoder(nn.Module):
     - ``conv``: 3x3 conv, batch norm and ReLU blocks (``channels``); the first ``pools`` end
       with a 2x2 max pool, so the side must divide by ``2**pools``.
     - ``resnet``: the ``resnet`` encoder's trunk (``depth``, ``stages``, ``width``), as the
-      original uses a ResNet. Its strided layers sample a grid that is symmetric under a
-      quarter turn only on an odd side (129: 65, 33, 17, 9), so quarter turns need one.
+      original uses a ResNet. The trunk alone is not equivariant (its strided layers sample
+      a grid that a turn moves on an even side), but the maximum over the turns is.
     """
 
     def __init__(
@@ -99,20 +99,15 @@ class RotationEquivariantEncoder(nn.Module):
         else:
             from mpr_resnet.encoder import ResNetEncoder
 
-            if rotations == 4 and h % 2 == 0:
-                raise RecipeError(
-                    f"rotation_equivariant: backbone 'resnet' is equivariant under quarter "
-                    f"turns only on an odd side (e.g. 129 rows and cols); got {h} x {w}"
-                )
             trunk = ResNetEncoder(depth=depth, stages=stages, width=width,
                                   in_channels=in_channels, input_shape=input_shape)
             self.cnn, self.out_channels = trunk, trunk.out_channels
         self.rotations = rotations
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # all turns go through the CNN as one batch, so batch norm sees the same statistics
-        # for every turn (the output stays exactly equivariant in training mode too), in
-        # channels-last memory (1.7x faster for a training step on a CPU than NCHW)
+        # all turns go through the CNN as one channels-last batch (batch norm takes one
+        # statistic over every turn): a training step on a CPU took 5.4 s instead of 9.1 s
+        # (96 frames of 128 x 128, the conv backbone, one thread)
         b = x.shape[0]
         turned = torch.cat([torch.rot90(x, r, dims=(2, 3)) for r in range(self.rotations)])
         y = self.cnn(turned.contiguous(memory_format=torch.channels_last))

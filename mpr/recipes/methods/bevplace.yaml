@@ -1,6 +1,6 @@
 # BEVPlace++ (Luo et al., T-RO 2025), LiDAR part, on the quickstart town: a Cartesian density
 # BEV over 80 m (the range the LRFusionPR paper extended it to), a rotation-equivariant encoder
-# around a ResNet trunk (exact under quarter turns on the odd 129-cell side) and NetVLAD.
+# around a ResNet trunk (exact under quarter turns) and NetVLAD; 129 x 129 cells of 1.24 m.
 extends: quickstart/fusion
 name: bevplace
 sensors:
