@@ -312,6 +312,25 @@ def test_a_real_dataset_suite_trains_and_tests_every_method_on_the_same_splits(
             == full.sensors["lidar"].representation)
 
 
+def test_the_study_town_methods_suite_runs_every_method_on_the_study_splits() -> None:
+    from mpr.study import study_spec
+
+    suite = load_suite("methods")
+    assert suite.synthesize == {"preset": "study", "seed": 0} and suite.seeds == (0, 1, 2)
+    labels = {r.label for r in suite.recipes}
+    assert {"lrfusionpr", "lidar_only", "radar_only", "bevplace", "late_fusion", "raplace",
+            "scan_context", "radar_scan_context", "radvlad", "fft_radvlad"} <= labels
+    reference = study_spec(suite, suite.recipes[0], 0, get_registries())
+    for item in suite.recipes:
+        spec = study_spec(suite, item, 0, get_registries())
+        assert spec.to_mapping()["data"] == reference.to_mapping()["data"], item.label
+        assert spec.data.train is not None and spec.data.train["root"] == "data/study"
+        assert spec.train.epochs == 3 and spec.train.scheduler.step_size == 2, item.label
+    quick = load_suite("methods_quickstart")
+    assert quick.synthesize == {"preset": "quickstart", "seed": 0}
+    assert {r.recipe for r in quick.recipes} >= {"methods/bevplace", "quickstart/fusion"}
+
+
 @pytest.mark.parametrize("name", suite_names())
 def test_every_recipe_of_a_bundled_suite_resolves(name: str) -> None:
     from mpr.study import study_spec
