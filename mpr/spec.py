@@ -281,9 +281,7 @@ class RunSpec:
                 "inputs": list(b.inputs),
                 **({"fuser": b.fuser.to_mapping()} if b.fuser is not None else {}),
                 "aggregator": b.aggregator.to_mapping(),
-                # left out at 1 even in full: recipes from before the setting keep their
-                # fingerprints (mpr study)
-                **({"weight": b.weight} if b.weight != 1.0 else {}),
+                **({"weight": b.weight} if full or b.weight != 1.0 else {}),
             }
             for name, b in self.branches.items()
         }
@@ -306,9 +304,6 @@ class RunSpec:
         for key in ("train", "eval", "tracking"):
             if full or self._has(key):
                 out[key] = to_mapping(getattr(self, key), None if full else self._given(key))
-        if "eval" in out and not self.eval.database_rotations:
-            # left out when empty even in full: older recipes keep their fingerprints
-            out["eval"].pop("database_rotations", None)
         return _ordered(out, self.given)
 
     def to_yaml(self, full: bool = False) -> str:

@@ -369,9 +369,31 @@ def _digest(data: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+#: Settings added after studies had recorded fingerprints, with their defaults: a fingerprint
+#: leaves them out at the default, so the finished runs of those studies still match.
+LATE_DEFAULTS: dict[tuple[str, ...], Any] = {
+    ("branches", "*", "weight"): 1.0,
+    ("eval", "database_rotations"): [],
+}
+
+
+def _drop_late_defaults(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` (a full recipe mapping) without the :data:`LATE_DEFAULTS` at their default."""
+    for path, default in LATE_DEFAULTS.items():
+        parents = [data]
+        for key in path[:-1]:
+            parents = [child for p in parents
+                       for child in (p.values() if key == "*" else [p.get(key)])
+                       if isinstance(child, dict)]
+        for parent in parents:
+            if path[-1] in parent and parent[path[-1]] == default:
+                del parent[path[-1]]
+    return data
+
+
 def fingerprint(spec: RunSpec) -> str:
     """A hash of the resolved recipe: a changed recipe is trained again."""
-    return _digest(spec.to_mapping(full=True))
+    return _digest(_drop_late_defaults(spec.to_mapping(full=True)))
 
 
 def training_fingerprint(spec: RunSpec) -> str:

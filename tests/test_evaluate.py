@@ -294,9 +294,8 @@ def test_a_database_described_turned_too_counts_each_frame_at_its_nearest_copy(
         plain.results[1].neighbours.distances[:, 0] - 1e-6
     )
     assert nearer.any()
-    assert "database_rotations" not in spec(make_recipe(world, tmp_path)).to_mapping(full=True)[
-        "eval"
-    ]  # left out when empty: older recipes keep their study fingerprints
+    assert spec(make_recipe(world, tmp_path)).to_mapping(full=True)["eval"][
+        "database_rotations"] == []
 
 
 @pytest.mark.parametrize("rep", ["evaltest_polar", "evaltest_cartesian"])

@@ -40,8 +40,8 @@ def test_branch_weight_scales_its_part_of_the_descriptor_only() -> None:
     recipe["branches"]["ab"]["weight"] = 0.25
     spec = spec_of(recipe)
     assert spec.to_mapping()["branches"]["ab"]["weight"] == 0.25
-    # weight 1 is left out even of the full recipe: older recipes keep their study fingerprints
-    assert "weight" not in spec.to_mapping(full=True)["branches"]["c"]
+    assert "weight" not in spec.to_mapping()["branches"]["c"]  # not given, at its default
+    assert spec.to_mapping(full=True)["branches"]["c"]["weight"] == 1.0
     model = build_model(spec)
     inputs = {k: torch.randn_like(v) for k, v in dummy_inputs(spec, 2).items()}
     out = model(inputs)

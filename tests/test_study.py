@@ -272,6 +272,27 @@ def test_rows_that_differ_only_in_what_training_ignores_share_one_training(
         assert list(dict.fromkeys(r["recipe"] for r in csv.DictReader(handle))) == order
 
 
+def test_settings_added_later_leave_fingerprints_alone_at_their_defaults() -> None:
+    import hashlib
+    import json
+
+    from mpr.study import fingerprint
+    from mpr.validate import load_spec
+
+    spec = load_spec("quickstart/fusion", [], get_registries())
+    full = spec.to_mapping(full=True)
+    assert full["eval"]["database_rotations"] == [] and full["branches"]["radar"]["weight"] == 1
+    # the digest such a recipe had before the two settings existed
+    del full["eval"]["database_rotations"]
+    for branch in full["branches"].values():
+        del branch["weight"]
+    before = hashlib.sha256(json.dumps(full, sort_keys=True, default=str).encode())
+    assert fingerprint(spec) == before.hexdigest()[:16]
+    for change in ("branches.fusion.weight=0.5", "eval.database_rotations=[5.0]"):
+        changed = load_spec("quickstart/fusion", [change], get_registries())
+        assert fingerprint(changed) != fingerprint(spec), change
+
+
 def test_the_bundled_suites_load() -> None:
     assert {"quickstart", "methods"} <= set(suite_names())
     quick = load_suite("quickstart")
