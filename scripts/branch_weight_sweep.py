@@ -12,9 +12,9 @@ once; the final descriptor is then rebuilt for every weight (the branch's unit d
 times the weight, the other parts with their recipe weights) and searched with the recipe's
 retriever. A row is what ``mpr eval --set branches.<name>.weight=W`` reports for the
 checkpoint (training ignores branch weights, so no training is needed to change one); weight
-0 leaves the other parts alone. It prints a Markdown table; ``--json`` also writes the
-numbers. It searches the database as described, unturned: for a recipe that sets
-``eval.database_rotations`` its rows are not what ``mpr eval`` reports.
+0 leaves the other parts alone. Where the recipe sets ``eval.database_rotations``, the turned
+database copies are described and searched as ``mpr eval`` does (each database frame counts
+at its nearest copy). It prints a Markdown table; ``--json`` also writes the numbers.
 """
 
 from __future__ import annotations
@@ -45,8 +45,10 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
     from mpr.data.split import has_neighbour
     from mpr.evaluation.loading import load_model
     from mpr.evaluation.metrics import evaluate_matches
+    from mpr.evaluation.retrieval import merge_copies
     from mpr.evaluation.variants import (
         QueryVariant,
+        database_turns,
         parse_weather,
         variant_memo_key,
         variant_view,
@@ -82,7 +84,15 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
         return np.concatenate([desc[p] * (weight if p == args.branch else fixed[p])
                                for p in parts], axis=1)
 
-    database = branch_descriptors(pipeline, db_ids)
+    turns, notes = database_turns(spec.eval, pipeline.renderer)
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    copies = [branch_descriptors(pipeline, db_ids)] + [
+        branch_descriptors(ViewImages(pipeline, variant_view(turn, spec.registries),
+                                      int(spec.run.seed)), db_ids)
+        for turn in turns
+    ]  # fmt: skip
+    database = {p: np.concatenate([c[p] for c in copies]) for p in parts}
     rows: dict[str, dict[str, float]] = {}
     with remembered_views():
         for text in args.condition or ["clear"]:
@@ -96,7 +106,8 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
             rows[text] = {}
             for weight in args.weights:
                 found = retriever.search(combined(database, weight), combined(queries, weight),
-                                         1)
+                                         len(copies))
+                found = merge_copies(found, len(db_ids), 1)
                 metrics, _ = evaluate_matches(found.indices, found.distances, q_xy, db_xy,
                                               radius, [1])
                 rows[text][f"{weight:g}"] = float(metrics.recall[1])
@@ -104,6 +115,7 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
                   file=sys.stderr, flush=True)
     missing = int((~has_neighbour(q_xy, db_xy, radius)).sum())
     return {"checkpoint": str(args.checkpoint), "branch": args.branch, "split": args.split,
+            "database_rotations": [float(d) for d in spec.eval.database_rotations],
             "queries": len(q_ids), "queries_without_positive": missing,
             "weights": [f"{w:g}" for w in args.weights], "ar1": rows}
 

@@ -453,3 +453,36 @@ def test_branch_weight_sweep_matches_evaluate_at_the_ends(world: Path, tmp_path:
         assert ar1[weather][weight] == pytest.approx(
             metrics["eval.A.evaltest_dropout_fraction_0_6.ar1"])
     assert ar1["clear"]["0"] != ar1["clear"]["1"]
+
+
+def test_branch_weight_sweep_searches_the_turned_database_copies(
+    world: Path, tmp_path: Path
+) -> None:
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "branch_weight_sweep.py"
+    module_spec = importlib.util.spec_from_file_location("branch_weight_sweep", path)
+    assert module_spec is not None and module_spec.loader is not None
+    script = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(script)
+
+    recipe = make_recipe(world, tmp_path)
+    recipe["branches"]["aux"] = {"inputs": ["lidar"],
+                                 "aggregator": {"name": "evaltest_project", "dim": 24}}
+    recipe["descriptor"] = ["main", "aux"]
+    recipe["eval"]["database_rotations"] = [60, 120, 180]
+    ckpt = checkpoint_for(recipe, tmp_path / "turns.pt")
+    weather = "evaltest_dropout:fraction=0.6"
+    out = tmp_path / "sweep.json"
+    assert script.main([str(ckpt), "--weights", "1", "--branch", "main", "--split", "A",
+                        "--condition", weather, "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["database_rotations"] == [60.0, 120.0, 180.0]
+    turned = evaluate(spec(recipe), checkpoint=ckpt, weather=[weather], splits=["A"],
+                      track=False, output_dir=tmp_path / "turned").metrics()
+    key = "eval.A.evaltest_dropout_fraction_0_6.ar1"
+    assert result["ar1"][weather]["1"] == pytest.approx(turned[key])
+    plain = evaluate(spec({**recipe, "eval": {**recipe["eval"], "database_rotations": []}}),
+                     checkpoint=ckpt, weather=[weather], splits=["A"], track=False,
+                     output_dir=tmp_path / "plain").metrics()
+    assert plain[key] != turned[key]  # the turns matter here, so the test can tell
