@@ -23,6 +23,9 @@ recipes:
   - {recipe: methods/radvlad, label: radvlad, row: RadVLAD}
   - {recipe: methods/fft_radvlad, label: fft_radvlad, row: FFT-RadVLAD}
   - {recipe: methods/bevplace, label: bevplace, row: BEVPlace++}
+  # evaluated as built: how far training takes it
+  - {recipe: methods/bevplace, label: bevplace_untrained, row: BEVPlace++ untrained,
+     untrained: true}
   - {recipe: methods/late_fusion, label: late_fusion, row: late fusion}
 seeds: [0, 1, 2]
 set:
