@@ -185,11 +185,17 @@ def test_a_resnet_stem_fed_repeated_input_folds_it_into_its_weights() -> None:
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
 
 
-def test_compiling_freezes_the_weights_so_onednn_gets_them_packed(amx: None) -> None:
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_compiling_freezes_the_weights_so_onednn_gets_them_packed(
+    amx: None, precision: str
+) -> None:
     from torch._dynamo.utils import counters
 
+    if precision == "bf16" and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        pytest.skip("oneDNN has no bf16 kernels on this CPU (it packs bf16 weights only where "
+                    "it has)")
     counters.clear()
-    runner = prepare_for_inference(ConvNet().eval(), CPU, "bf16", sample=image_batch(2),
+    runner = prepare_for_inference(ConvNet().eval(), CPU, precision, sample=image_batch(2),
                                    compile=True)  # fmt: skip
     if "failed" in runner.compile_note:
         pytest.skip(runner.compile_note)
