@@ -2,7 +2,7 @@
 
 Usage::
 
-    OMP_NUM_THREADS=1 nice -n 15 .venv/bin/python benchmarks/methods_runtime.py \\
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/methods_runtime.py \\
         [RECIPE ...] [--database 10000] [--queries 50] [--iters 20] [--warmup 3] \\
         [--threads 1] [--json] [--out docs/results/methods_runtime.md]
 
@@ -319,12 +319,23 @@ def markdown(rows: Sequence[RuntimeRow], header: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux), else what ``platform`` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def header(argv: Sequence[str], args: argparse.Namespace, load: tuple[float, ...]) -> str:
     """How the table was measured: the command, the machine and its load average."""
-    command = "OMP_NUM_THREADS=1 nice -n 15 .venv/bin/python benchmarks/methods_runtime.py"
+    command = "python benchmarks/methods_runtime.py"
     if argv:
         command += " " + " ".join(argv)
-    cpu = platform.processor() or platform.machine()
+    cpu = cpu_model()
     return "\n".join(
         [
             "# Method runtimes",
@@ -337,8 +348,8 @@ def header(argv: Sequence[str], args: argparse.Namespace, load: tuple[float, ...
             "",
             f"CPU: {cpu}, {os.cpu_count()} cores, torch {torch.__version__}, {args.threads} torch "
             f"thread(s), fp32; load average before the run {load[0]:.2f} / {load[1]:.2f} / "
-            f"{load[2]:.2f} (1 / 5 / 15 min), niced while other jobs ran, so the times are upper "
-            "bounds for an idle machine.",
+            f"{load[2]:.2f} (1 / 5 / 15 min; above 0 means other work shared the cores, and "
+            "the times are then upper bounds for an idle machine).",
             "",
             f"Extraction: median of {args.iters} runs after {args.warmup} warm-up runs, batch 1, "
             "one synthetic raw frame of the dataset's sensor sizes (render = the "
