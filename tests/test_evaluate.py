@@ -6,6 +6,7 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -424,7 +425,8 @@ def test_a_failed_evaluation_writes_nothing(world: Path, tmp_path: Path) -> None
     assert again.to_dict()["results"][0]["queries_csv"] == str(out / "queries_A.csv")
 
 
-def test_branch_weight_sweep_matches_evaluate_at_the_ends(world: Path, tmp_path: Path) -> None:
+def sweep_script() -> Any:
+    """scripts/branch_weight_sweep.py, imported as a module."""
     import importlib.util
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "branch_weight_sweep.py"
@@ -432,7 +434,11 @@ def test_branch_weight_sweep_matches_evaluate_at_the_ends(world: Path, tmp_path:
     assert module_spec is not None and module_spec.loader is not None
     script = importlib.util.module_from_spec(module_spec)
     module_spec.loader.exec_module(script)
+    return script
 
+
+def test_branch_weight_sweep_matches_evaluate_at_the_ends(world: Path, tmp_path: Path) -> None:
+    script = sweep_script()
     recipe = make_recipe(world, tmp_path)
     recipe["branches"]["aux"] = {"inputs": ["lidar"],
                                  "aggregator": {"name": "evaltest_project", "dim": 24}}
@@ -458,14 +464,7 @@ def test_branch_weight_sweep_matches_evaluate_at_the_ends(world: Path, tmp_path:
 def test_branch_weight_sweep_searches_the_turned_database_copies(
     world: Path, tmp_path: Path
 ) -> None:
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "branch_weight_sweep.py"
-    module_spec = importlib.util.spec_from_file_location("branch_weight_sweep", path)
-    assert module_spec is not None and module_spec.loader is not None
-    script = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(script)
-
+    script = sweep_script()
     recipe = make_recipe(world, tmp_path)
     recipe["branches"]["aux"] = {"inputs": ["lidar"],
                                  "aggregator": {"name": "evaltest_project", "dim": 24}}
