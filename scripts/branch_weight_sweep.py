@@ -48,6 +48,7 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
     from mpr.evaluation.retrieval import merge_copies
     from mpr.evaluation.variants import (
         QueryVariant,
+        database_copies,
         database_turns,
         parse_weather,
         variant_memo_key,
@@ -87,11 +88,8 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
     turns, notes = database_turns(spec.eval, pipeline.renderer)
     for note in notes:
         print(f"note: {note}", file=sys.stderr)
-    copies = [branch_descriptors(pipeline, db_ids)] + [
-        branch_descriptors(ViewImages(pipeline, variant_view(turn, spec.registries),
-                                      int(spec.run.seed)), db_ids)
-        for turn in turns
-    ]  # fmt: skip
+    copies = [branch_descriptors(source, db_ids) for _, source in
+              database_copies(pipeline, turns, spec.registries, int(spec.run.seed))]
     database = {p: np.concatenate([c[p] for c in copies]) for p in parts}
     rows: dict[str, dict[str, float]] = {}
     with remembered_views():

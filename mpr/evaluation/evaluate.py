@@ -31,6 +31,7 @@ from .results import EvalReport, VariantResult
 from .retrieval import merge_copies
 from .variants import (
     QueryVariant,
+    database_copies,
     database_turns,
     plan_variants,
     variant_memo_key,
@@ -271,14 +272,11 @@ def _evaluate_split(
     copies = 1 + len(turns)
     for prec in precisions:
         suffix = "" if prec == precisions[0] else f" ({prec})"
-        db_desc = descriptors(pipeline, db_ids, f"database{suffix}", prec)
-        if turns:  # every database frame also turned: its best-matching copy counts
-            db_desc = np.concatenate([db_desc] + [
-                descriptors(ViewImages(pipeline, variant_view(turn, spec.registries),
-                                       int(spec.run.seed)),
-                            db_ids, f"database {turn.label}{suffix}", prec)
-                for turn in turns
-            ])  # fmt: skip
+        # with turns every database frame is also described turned: its best copy counts
+        parts = [descriptors(source, db_ids, f"database{what}{suffix}", prec)
+                 for what, source in database_copies(pipeline, turns, spec.registries,
+                                                     int(spec.run.seed))]
+        db_desc = parts[0] if len(parts) == 1 else np.concatenate(parts)
         for variant in variants if prec == precisions[0] else variants[:1]:
             view = variant_view(variant, spec.registries)
             source = ViewImages(pipeline, view, int(spec.run.seed),

@@ -20,7 +20,7 @@ from typing import Any
 from ..errors import RecipeError
 from ..registry import Registries
 from ..settings import EvalSettings
-from ..views import TURN, Renderer, View
+from ..views import TURN, Renderer, View, ViewImages
 
 
 @dataclass
@@ -177,6 +177,17 @@ def database_turns(
         notes.append(f"the database is also described turned by {shown} deg; each database "
                      "frame counts at its nearest copy")
     return turns, notes
+
+
+def database_copies(
+    pipeline: Any, turns: Sequence[QueryVariant], registries: Registries, seed: int
+) -> list[tuple[str, Any]]:
+    """(label suffix, image source) of the database as described, then turned by each of
+    ``turns`` (:func:`database_turns`): copy ``c`` of the searched database."""
+    return [("", pipeline)] + [
+        (f" {turn.label}", ViewImages(pipeline, variant_view(turn, registries), seed))
+        for turn in turns
+    ]
 
 
 def variant_view(variant: QueryVariant, registries: Registries) -> View:
