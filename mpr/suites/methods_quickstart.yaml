@@ -2,7 +2,8 @@
 # the quickstart recipes and the baseline methods that run on it (mpr/recipes/methods, all
 # but the nuScenes-only AutoPlace), 3 seeds, on clear queries, fog at 50 m visibility and
 # queries rotated by 180 degrees. Non-learned methods (Scan Context, Radar Scan Context,
-# RaPlace) are not trained: every seed evaluates the same model, so their spread is zero.
+# RaPlace) are not trained: every seed evaluates the same model, so their spread comes from
+# the weather's own draws only.
 name: methods-quickstart
 description: every method on the quickstart town x 3 seeds, clear / fog 50 m / rotated
 synthesize: {preset: quickstart, seed: 0}
