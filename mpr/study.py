@@ -543,11 +543,18 @@ def run_study(
     evaluate_fn: Callable[..., Any] = _default_evaluate,
     prepare: Callable[[RunSpec], None] | None = None,
     eval_progress: Callable[[], contextlib.AbstractContextManager[Any]] | None = None,
+    jobs: int = 1,
+    threads: int | None = None,
+    render_tables: bool = True,
 ) -> StudyResult:
-    """Train and evaluate every (recipe, seed) of ``suite`` not yet done in ``output``."""
+    """Train and evaluate every (recipe, seed) of ``suite`` not yet done in ``output``.
+
+    ``jobs`` > 1 runs the suite's parts (a seed's rows that share one training, or one
+    untrained row) in that many worker processes of ``threads`` threads each
+    (``mpr.study_jobs``); ``train_fn`` and ``evaluate_fn`` then stay the defaults."""
     from .study_report import render, write_csv
     from .tracking import resolve_uri
-    from .views import remembered_views
+    from .views import shared_views
 
     output.mkdir(parents=True, exist_ok=True)
     state = StudyState.open(output, suite.name)
@@ -562,10 +569,21 @@ def run_study(
     rotate, weather = _weather_arguments(suite)
     condition_keys = [c.key for c in suite.conditions]
     total = len(plan)
+    serial = plan
+    if jobs > 1:
+        from .study_jobs import run_parts
+
+        if prepare is not None:
+            for label in dict.fromkeys(item.label for item, _ in plan):
+                prepare(next(specs[run_key(i.label, s)] for i, s in plan if i.label == label))
+        result.trained, result.skipped = run_parts(
+            suite, output, state, specs, digests, condition_keys, jobs=jobs, threads=threads,
+            quiet=quiet, log=log)
+        serial = []  # every row was run by a worker
     # the recipes of one seed that read the same representations render each weather
     # query once
-    with remembered_views():
-        for n, (item, seed) in enumerate(plan, 1):
+    with shared_views():
+        for n, (item, seed) in enumerate(serial, 1):
             key = run_key(item.label, seed)
             spec = specs[key]
             step = f"[{n}/{total}] {item.label} seed {seed}"
@@ -640,8 +658,10 @@ def run_study(
                    f"(clear AR@1 {ar1:.2f} on {report.splits[0]})")
     result.rows = state.rows(order)
     write_csv(output / RESULTS_FILE, result.rows)
-    result.files = [output / RESULTS_FILE, *render(result.rows, output, suite.tables, suite.name,
-                                                        suite_argument(suite))]
+    result.files = [output / RESULTS_FILE]
+    if render_tables:
+        result.files += render(result.rows, output, suite.tables, suite.name,
+                               suite_argument(suite))
     result.tracking_uri = resolve_uri(next(iter(specs.values())).to_mapping())
     return result
 

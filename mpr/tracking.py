@@ -231,6 +231,24 @@ def get_client(uri: str) -> MlflowClient:
         raise TrackingError(f"cannot open MLflow tracking store {uri!r}: {exc}") from exc
 
 
+def _experiment_id(client: MlflowClient, uri: str, name: str) -> str:
+    """The id of the experiment ``name``, created (artifacts beside the store) if missing."""
+    exp = client.get_experiment_by_name(name)
+    if exp is not None:
+        return str(exp.experiment_id)
+    return str(client.create_experiment(name, artifact_location=_artifact_root(uri)))
+
+
+def ensure_experiment(uri: str, name: str) -> str:
+    """The id of the experiment ``name`` in the store ``uri``, created if missing (before
+    several processes log runs into it, so that they do not race to create it)."""
+    client = get_client(uri)
+    try:
+        return _experiment_id(client, uri, name)
+    except Exception as exc:
+        raise TrackingError(f"MLflow ({uri}): cannot create experiment {name!r}: {exc}") from exc
+
+
 class Tracker:
     """One MLflow run as a context manager.
 
@@ -272,13 +290,7 @@ class Tracker:
             return self
         client = get_client(self.uri)
         try:
-            exp = client.get_experiment_by_name(self.experiment)
-            if exp is None:
-                exp_id = client.create_experiment(
-                    self.experiment, artifact_location=_artifact_root(self.uri)
-                )
-            else:
-                exp_id = exp.experiment_id
+            exp_id = _experiment_id(client, self.uri, str(self.experiment))
             existing: dict[str, str] = {}
             if self.run_id is None:
                 run = client.create_run(exp_id, run_name=self.run_name)

@@ -250,6 +250,17 @@ def remembered_views(max_bytes: int = 3 << 30) -> Iterator[RenderedViews]:
         _ACTIVE_MEMO.remove(memo)
 
 
+@contextlib.contextmanager
+def shared_views(max_bytes: int = 3 << 30) -> Iterator[RenderedViews]:
+    """:func:`remembered_views` unless a memo is active already, which the block then uses
+    (a study worker keeps one memo over all the parts it runs)."""
+    if _ACTIVE_MEMO:
+        yield _ACTIVE_MEMO[-1]
+    else:
+        with remembered_views(max_bytes) as memo:
+            yield memo
+
+
 class ViewImages:
     """An image source (``images(ids)``) serving a pipeline's frames under one view; the
     augmentations of frame ``id`` draw from ``frame_rng(seed, id)``.

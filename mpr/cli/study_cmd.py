@@ -36,6 +36,12 @@ def study(
     ),
     overrides: list[str] = SET_OPT,
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    jobs: int = typer.Option(
+        1, "--jobs", "-j", min=1,
+        help="Worker processes running the suite's parts side by side (a seed's rows that "
+        "share a training); each gets cores/JOBS threads, or OMP_NUM_THREADS. Rows give the "
+        "same numbers as a serial run at that thread count.",
+    ),
 ) -> None:
     """Train every recipe of SUITE with every seed, evaluate each under every condition, log
     all runs into one MLflow experiment (the suite's name) and write results.csv, Markdown
@@ -66,7 +72,7 @@ def study(
         done = run_study(
             spec, folder, registries=get_registries(), quiet=quiet, log=say,
             prepare=lambda s: run_prepare(s, None, quiet),
-            eval_progress=lambda: progress_bars(quiet),
+            eval_progress=lambda: progress_bars(quiet), jobs=jobs,
         )
         files = done.files
         say(f"{len(done.trained)} trained, {len(done.skipped)} done before; all runs are in "

@@ -1,0 +1,260 @@
+"""``mpr study SUITE --jobs N``: a suite's parts in N worker processes.
+
+A part is what one process must do in order: the rows of one seed that share a training (the
+row that trains and the rows evaluated from its checkpoint), or one untrained row. Each part
+runs as a one-seed study of its rows (``mpr.study.run_study``) in its own folder under
+``<output>/parts/``, started with what the study's ``state.json`` knows of those rows; when it
+ends, its trainings and evaluations are copied into the study's state. So a part resumes as a
+study does, and an interrupted parallel study continues with or without ``--jobs``.
+
+Every training and evaluation is seeded on its own, so a row's numbers do not depend on the
+part or the process that ran it: they equal a serial run's at the same thread count. Parts
+are started largest first (trained parts before untrained rows) so that the processes finish
+together. A worker keeps the weather views it rendered (``mpr.views.remembered_views``) for
+the parts it runs next, and leaves the terminal's process group: Ctrl-C reaches the main
+process, which passes it on once to every worker, so each training stops at its next step with
+its checkpoint saved.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+from collections.abc import Mapping, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .spec import RunSpec
+
+PARTS_DIR = "parts"
+
+
+@dataclass(frozen=True)
+class Part:
+    """Rows of one seed that one process runs in order (``keys``: their run keys)."""
+
+    suite: Any  # mpr.study.Suite restricted to the rows and the seed
+    seed: int
+    keys: tuple[str, ...]
+    cost: int  # for the order of dispatch only: larger first
+
+    @property
+    def name(self) -> str:
+        return f"seed{self.seed}-{self.keys[0].split('/')[0]}"
+
+
+def study_parts(suite: Any, specs: Mapping[str, RunSpec]) -> list[Part]:
+    """The suite's parts: per seed, the rows with one training fingerprint together (untrained
+    rows alone), in the suite's order."""
+    from .study import run_key, training_fingerprint
+
+    groups: dict[tuple[Any, ...], list[Any]] = {}
+    for seed in suite.seeds:
+        for item in suite.recipes:
+            spec = specs[run_key(item.label, seed)]
+            group = (seed, "untrained", item.label) if item.untrained else (
+                seed, training_fingerprint(spec))
+            groups.setdefault(group, []).append(item)
+    parts = []
+    for (seed, *_), items in groups.items():
+        spec = specs[run_key(items[0].label, seed)]
+        trains = not items[0].untrained
+        # a training costs far more than an evaluation; a fused model more than one sensor's
+        cost = (10 * len(spec.used_sensors) if trains else 0) + len(items)
+        part_suite = dataclasses.replace(suite, recipes=tuple(items), seeds=(seed,),
+                                         synthesize=None)
+        parts.append(Part(part_suite, seed, tuple(run_key(i.label, seed) for i in items), cost))
+    return parts
+
+
+def _row_done(key: str, state: Any, digest: str, conditions: Sequence[str]) -> bool:
+    """Has ``state`` this row's training (for this fingerprint, checkpoint still there) and
+    its evaluation under these conditions?"""
+    trained, evaluated = state.trainings.get(key), state.evaluations.get(key)
+    if not trained or not evaluated or trained.get("fingerprint") != digest:
+        return False
+    checkpoint = trained.get("checkpoint")
+    return evaluated.get("conditions") == list(conditions) and (
+        not checkpoint or Path(checkpoint).exists())
+
+
+def _part_state(output: Path, part: Part, state: Any) -> Path:
+    """The part's folder, its state holding every entry the study's state has of its rows."""
+    from .study import StudyState
+
+    folder = output / PARTS_DIR / part.name
+    folder.mkdir(parents=True, exist_ok=True)
+    own = StudyState.open(folder, state.suite)
+    for key in part.keys:
+        for mine, theirs in ((own.trainings, state.trainings),
+                             (own.evaluations, state.evaluations), (own.started, state.started)):
+            if key in theirs:
+                mine[key] = theirs[key]
+            else:
+                mine.pop(key, None)
+    own.save()
+    return folder
+
+
+def _merge(state: Any, output: Path, part: Part) -> None:
+    """Copy the part's entries of its rows into the study's state (not saved)."""
+    path = output / PARTS_DIR / part.name / "state.json"
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return  # the part did not start: the study's state has all there is
+    for name in ("trainings", "evaluations", "started"):
+        found, into = doc.get(name, {}), getattr(state, name)
+        for key in part.keys:
+            if key in found:
+                into[key] = found[key]
+            else:
+                into.pop(key, None)
+
+
+# ---- the worker processes ------------------------------------------------------------------
+
+_WORKER: dict[str, Any] = {}
+
+
+def _start_worker(threads: int) -> None:
+    """A worker's set-up: its thread count, its own process group, one views memo."""
+    os.environ["OMP_NUM_THREADS"] = str(threads)  # the training's loader processes too
+    import torch
+
+    torch.set_num_threads(threads)
+    if hasattr(os, "setpgid"):
+        with contextlib.suppress(OSError):
+            os.setpgid(0, 0)  # Ctrl-C goes to the main process, which passes it on
+    from .views import remembered_views
+
+    memo = remembered_views()
+    memo.__enter__()
+    _WORKER["views"] = memo
+
+
+def _say(tag: str, message: str) -> None:
+    print(f"{tag} {message}", flush=True)
+
+
+def _run_part(suite: Any, folder: Path, tag: str, quiet: bool) -> str:
+    """One part, as a one-seed study in ``folder`` (in a worker process)."""
+    import functools
+
+    from .plugins import get_registries
+    from .study import run_study
+
+    run_study(suite, folder, registries=get_registries(), quiet=quiet,
+              log=functools.partial(_say, tag), render_tables=False)
+    return folder.name
+
+
+def _pass_on(pool: ProcessPoolExecutor, signum: int) -> None:
+    """Send ``signum`` to every worker process."""
+    for pid in list(getattr(pool, "_processes", None) or {}):
+        with contextlib.suppress(OSError):
+            os.kill(pid, signum)
+
+
+def _ensure_experiment(specs: Mapping[str, RunSpec]) -> None:
+    """Create the suite's MLflow experiment before the workers start (not one per worker)."""
+    from .tracking import ensure_experiment, experiment_name, resolve_uri
+
+    spec = next(iter(specs.values()))
+    data = spec.to_mapping()
+    if (data.get("tracking") or {}).get("enabled", True):
+        ensure_experiment(resolve_uri(data), experiment_name(data))
+
+
+def run_parts(
+    suite: Any,
+    output: Path,
+    state: Any,
+    specs: Mapping[str, RunSpec],
+    digests: Mapping[str, str],
+    conditions: Sequence[str],
+    *,
+    jobs: int,
+    threads: int | None,
+    quiet: bool,
+    log: Any,
+) -> tuple[list[str], list[str]]:
+    """Run the parts not done yet in ``jobs`` processes; returns (rows trained, rows done
+    before). ``state`` (the study's) gets every part's entries, also when one fails or the
+    study is interrupted."""
+    import multiprocessing
+
+    from .signals import raise_on_sigterm, restore_sigterm, signal_number
+    from .study import RESULTS_FILE
+    from .study_report import write_csv
+
+    order = list(specs)
+    parts = study_parts(suite, specs)
+    done = {k for k in order if _row_done(k, state, digests[k], conditions)}
+    todo = [p for p in parts if not all(k in done for k in p.keys)]
+    skipped = [k for k in order if any(k in p.keys for p in parts if p not in todo)]
+    if not todo:
+        return [], skipped
+    threads = threads or int(os.environ.get("OMP_NUM_THREADS") or 0) or max(
+        1, (os.cpu_count() or 1) // jobs)
+    before = {k: state.trainings.get(k, {}).get("checkpoint") for k in order}
+    _ensure_experiment(specs)
+    todo.sort(key=lambda p: -p.cost)  # stable: the suite's order among equal costs
+    jobs = min(jobs, len(todo))
+    log(f"running {len(todo)} parts of the study in {jobs} processes of {threads} "
+        f"thread{'s' if threads > 1 else ''} each (folders in {output / PARTS_DIR})")
+    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_start_worker, initargs=(threads,))
+    futures: dict[Future[str], Part] = {}
+    finished = 0
+    raise_on_sigterm()
+    try:
+        for n, part in enumerate(todo, 1):
+            folder = _part_state(output, part, state)
+            tag = f"(part {n}/{len(todo)})"
+            futures[pool.submit(_run_part, part.suite, folder, tag, True)] = part
+        pending = set(futures)
+        while pending:
+            ready, pending = wait(pending, return_when="FIRST_COMPLETED")
+            for future in ready:
+                part = futures[future]
+                future.result()  # a failed part stops the study (its error is raised)
+                _merge(state, output, part)
+                state.save()
+                write_csv(output / RESULTS_FILE, state.rows(order))
+                finished += 1
+                log(f"part {part.name} done ({finished}/{len(todo)})")
+    except BaseException as exc:
+        if isinstance(exc, KeyboardInterrupt):
+            _pass_on(pool, signal_number(exc))
+        for future in futures:
+            future.cancel()
+        _wait_out(pool)
+        for part in futures.values():
+            _merge(state, output, part)
+        state.save()
+        write_csv(output / RESULTS_FILE, state.rows(order))
+        raise
+    finally:
+        restore_sigterm()
+        pool.shutdown(wait=True, cancel_futures=True)
+    trained = [k for k in order if state.trainings.get(k, {}).get("trained")
+               and not state.trainings[k].get("reused_from")
+               and state.trainings[k].get("checkpoint") != before[k]]
+    return trained, skipped
+
+
+def _wait_out(pool: ProcessPoolExecutor) -> None:
+    """Wait for the workers to stop; each further interrupt is passed on to them."""
+    from .signals import signal_number
+
+    while True:
+        try:
+            pool.shutdown(wait=True, cancel_futures=True)
+            return
+        except KeyboardInterrupt as again:
+            _pass_on(pool, signal_number(again))

@@ -1,0 +1,120 @@
+"""``mpr study --jobs N``: the suite's parts in worker processes give a serial run's rows, one
+MLflow experiment, a state that resumes with or without workers, and a failed part's error."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+import yaml
+from test_study import _suite_file, town  # noqa: F401 (town: the fixture)
+
+from mpr.errors import MprError
+from mpr.plugins import get_registries
+from mpr.study import STATE_FILE, load_suite, parse_suite, run_key, run_study, study_spec
+from mpr.study_jobs import PARTS_DIR, study_parts
+
+
+def _values(folder: Path) -> dict[tuple[str, ...], float]:
+    with open(folder / "results.csv", newline="") as handle:
+        return {(r["recipe"], r["seed"], r["condition"], r["split"], r["metric"]):
+                float(r["value"]) for r in csv.DictReader(handle)}
+
+
+def _two_seed_suite(tmp: Path, town: Path) -> Path:  # noqa: F811
+    data = yaml.safe_load(_suite_file(tmp, town).read_text())
+    lidar = data["recipes"][0]
+    data["recipes"] = [lidar, {**lidar, "label": "lidar_weighted",
+                               "set": {**lidar["set"], "branches.lidar.weight": 0.5}},
+                       {**lidar, "label": "lidar_untrained", "untrained": True},
+                       data["recipes"][1]]
+    data["seeds"] = [0, 1]
+    path = tmp / "two-seeds.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return path
+
+
+def test_parts_group_a_seeds_rows_that_share_a_training(town: Path,  # noqa: F811
+                                                        tmp_path: Path) -> None:
+    suite = load_suite(_two_seed_suite(tmp_path, town))
+    registries = get_registries()
+    specs = {run_key(i.label, s): study_spec(suite, i, s, registries)
+             for s in suite.seeds for i in suite.recipes}
+    parts = study_parts(suite, specs)
+    assert [p.keys for p in parts] == [
+        ("lidar/seed0", "lidar_weighted/seed0"), ("lidar_untrained/seed0",),
+        ("scan_context/seed0",),
+        ("lidar/seed1", "lidar_weighted/seed1"), ("lidar_untrained/seed1",),
+        ("scan_context/seed1",)]
+    assert all(p.suite.seeds == (p.seed,) and p.suite.synthesize is None for p in parts)
+    assert len({p.name for p in parts}) == len(parts)
+
+
+def test_parallel_parts_give_the_serial_rows_and_resume(town: Path,  # noqa: F811
+                                                        tmp_path: Path) -> None:
+    suite = load_suite(_two_seed_suite(tmp_path, town))
+    registries = get_registries()
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        run_study(suite, tmp_path / "serial", registries=registries, quiet=True,
+                  log=lambda _: None)
+    finally:
+        torch.set_num_threads(before)
+    lines: list[str] = []
+    result = run_study(suite, tmp_path / "parallel", registries=registries, quiet=True,
+                       log=lines.append, jobs=2, threads=1)
+    assert any("running 6 parts of the study in 2 processes of 1 thread each" in line
+               for line in lines)
+    assert sorted(result.trained) == ["lidar/seed0", "lidar/seed1"]
+    serial, parallel = _values(tmp_path / "serial"), _values(tmp_path / "parallel")
+    assert parallel == serial and len(parallel) > 0
+    # the rows follow the suite's order, as a serial run writes them
+    with open(tmp_path / "parallel" / "results.csv", newline="") as handle:
+        order = list(dict.fromkeys((r["seed"], r["recipe"]) for r in csv.DictReader(handle)))
+    assert order == [(s, r) for s in ("0", "1")
+                     for r in ("lidar", "lidar_weighted", "lidar_untrained", "scan_context")]
+    state = json.loads((tmp_path / "parallel" / STATE_FILE).read_text())
+    assert state["trainings"]["lidar_weighted/seed1"]["reused_from"] == "lidar/seed1"
+    assert len(state["evaluations"]) == 8 and not state["started"]
+    assert (tmp_path / "parallel" / "ablation.md").stat().st_size > 0
+    assert len(list((tmp_path / "parallel" / PARTS_DIR).iterdir())) == 6
+
+    import mlflow
+
+    client = mlflow.tracking.MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    experiment = client.get_experiment_by_name("mini-study")
+    runs = client.search_runs([experiment.experiment_id],
+                              "tags.`mpr.study.suite` = 'mini-study'")
+    assert len(runs) == 16  # serial and parallel: 8 rows each
+
+    # done: nothing runs again, with workers or without
+    lines.clear()
+    again = run_study(suite, tmp_path / "parallel", registries=registries, quiet=True,
+                      log=lines.append, jobs=2, threads=1)
+    assert again.trained == [] and len(again.skipped) == 8
+    assert not any("running" in line for line in lines)
+    serially = run_study(suite, tmp_path / "parallel", registries=registries, quiet=True,
+                         log=lambda _: None)
+    assert serially.trained == [] and len(serially.skipped) == 8
+
+
+def test_a_failed_part_stops_the_study_and_keeps_the_others(town: Path,  # noqa: F811
+                                                           tmp_path: Path) -> None:
+    data = yaml.safe_load(_suite_file(tmp_path, town).read_text())
+    lidar, scan_context = data["recipes"]
+    data["recipes"] = [{**lidar, "set": {**lidar["set"], "train.negatives": 100000}},
+                       scan_context]
+    data["conditions"] = ["clear"]
+    suite = parse_suite(data, tmp_path / "mini.yaml")
+    out = tmp_path / "study"
+    with pytest.raises(MprError, match="negatives"):
+        run_study(suite, out, registries=get_registries(), quiet=True, log=lambda _: None,
+                  jobs=2, threads=1)
+    state: dict[str, Any] = json.loads((out / STATE_FILE).read_text())
+    assert "scan_context/seed0" in state["evaluations"]
+    assert "lidar/seed0" not in state["evaluations"]
