@@ -6,7 +6,9 @@ with one input has no fuser; a branch with several needs one (the run spec guara
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import contextlib
+import hashlib
+from collections.abc import Iterator, Mapping
 
 import torch
 import torch.nn.functional as F
@@ -104,6 +106,27 @@ def retrieval_weights(spec: RunSpec) -> dict[str, float]:
     return {b: float(branch.weight) for b, branch in spec.branches.items() if branch.weight != 1}
 
 
+def module_seed(seed: int, name: str) -> int:
+    """The seed of module ``name`` (``encoders.radar``, ``aggregators.fusion``, ...) under
+    ``init: per_module``: a stable hash of the run's seed and the name."""
+    digest = hashlib.sha256(f"{int(seed)}:{name}".encode()).digest()
+    return int.from_bytes(digest[:8], "little") & ((1 << 63) - 1)
+
+
+@contextlib.contextmanager
+def module_init(spec: RunSpec, name: str) -> Iterator[None]:
+    """Build module ``name`` inside: under ``init: per_module`` its weights come from its own
+    generator (the global one is left as it was), so a module starts from the same weights
+    in every model of the same seed that has it (a radar branch alone or beside a fusion
+    branch); under ``init: global`` nothing changes."""
+    if spec.run.init != "per_module":
+        yield
+        return
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(module_seed(spec.run.seed, name))
+        yield
+
+
 def build_model(spec: RunSpec, weighted: bool = True) -> PlaceRecognitionModel:
     """Assemble the spec's model; feature shapes are found by a zero forward at batch 1.
 
@@ -118,7 +141,8 @@ def build_model(spec: RunSpec, weighted: bool = True) -> PlaceRecognitionModel:
     for name, rep in reps.items():
         shape = tuple(rep.output_shape)
         config = spec.sensors[name].encoder.to_mapping()
-        enc = reg.encoders.build(config, in_channels=shape[0], input_shape=shape)
+        with module_init(spec, f"encoders.{name}"):
+            enc = reg.encoders.build(config, in_channels=shape[0], input_shape=shape)
         encoders[name] = enc
         feature_shapes[name] = _probe_shape(enc, torch.zeros(1, *shape))
     fusers: dict[str, nn.Module] = {}
@@ -126,16 +150,19 @@ def build_model(spec: RunSpec, weighted: bool = True) -> PlaceRecognitionModel:
     for bname, branch in spec.branches.items():
         if branch.fuser is not None:
             shapes = [feature_shapes[s] for s in branch.inputs]
-            fuser = reg.fusers.build(
-                branch.fuser.to_mapping(), in_channels=[s[0] for s in shapes], in_shapes=shapes
-            )
+            with module_init(spec, f"fusers.{bname}"):
+                fuser = reg.fusers.build(
+                    branch.fuser.to_mapping(), in_channels=[s[0] for s in shapes],
+                    in_shapes=shapes,
+                )
             fusers[bname] = fuser
             agg_in = _probe_shape(fuser, [torch.zeros(1, *s) for s in shapes])
         else:
             agg_in = feature_shapes[branch.inputs[0]]
-        aggregators[bname] = reg.aggregators.build(
-            branch.aggregator.to_mapping(), in_channels=agg_in[0], in_shape=agg_in
-        )
+        with module_init(spec, f"aggregators.{bname}"):
+            aggregators[bname] = reg.aggregators.build(
+                branch.aggregator.to_mapping(), in_channels=agg_in[0], in_shape=agg_in
+            )
     branch_inputs = {b: list(branch.inputs) for b, branch in spec.branches.items()}
     return PlaceRecognitionModel(
         encoders, branch_inputs, fusers, aggregators, list(spec.descriptor_parts),

@@ -86,6 +86,8 @@ class Component(Mapping[str, Any]):
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 #: What a recipe or a ``--precision`` option may say (``auto`` is resolved to one of the above).
 RUN_PRECISIONS: tuple[str, ...] = (*PRECISIONS, "auto")
+#: How a model's initial weights are drawn (top-level ``init``; ``mpr.model.module_init``).
+INITS: tuple[str, ...] = ("global", "per_module")
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,9 @@ class RunSettings:
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     precision: str = "fp32"  # fp32 | bf16 | auto (resolved per run, mpr.devices)
+    # where initial weights come from: "global" (the seeded global generator, module after
+    # module) or "per_module" (each module's own generator, seeded by the seed and its name)
+    init: str = "global"
 
 
 @dataclass(frozen=True)

@@ -374,6 +374,7 @@ def _digest(data: Any) -> str:
 LATE_DEFAULTS: dict[tuple[str, ...], Any] = {
     ("branches", "*", "weight"): 1.0,
     ("eval", "database_rotations"): [],
+    ("init",): "global",
 }
 
 
@@ -400,7 +401,7 @@ def training_fingerprint(spec: RunSpec) -> str:
     """A hash of what training reads: the resolved recipe without its name, tracking, test
     splits, branch weights (``mpr.model.retrieval_weights``) and evaluation settings other than
     the inference batch (mining uses it). Rows with equal ones share one training."""
-    data = spec.to_mapping(full=True)
+    data = _drop_late_defaults(spec.to_mapping(full=True))
     for key in ("name", "tracking"):
         data.pop(key, None)
     data["eval"] = {"batch_size": spec.eval.batch_size}

@@ -33,6 +33,7 @@ from .settings import (
 )
 from .spec import (
     DATASET_KEYS,
+    INITS,
     RUN_PRECISIONS,
     WEIGHT_KEY,
     BranchSpec,
@@ -50,6 +51,7 @@ TOP_LEVEL = {
     "seed": int,
     "device": str,
     "precision": str,
+    "init": str,
     "sensors": dict,
     "branches": dict,
     "descriptor": list,
@@ -59,7 +61,7 @@ TOP_LEVEL = {
     "eval": dict,
     "tracking": dict,
 }
-CHOICES = {"device": ("auto", "cpu", "cuda"), "precision": RUN_PRECISIONS}
+CHOICES = {"device": ("auto", "cpu", "cuda"), "precision": RUN_PRECISIONS, "init": INITS}
 SENSOR_KEYS = ("source", "representation", "encoder")
 BRANCH_KEYS = ("inputs", "fuser", "aggregator", "weight")
 #: Constructor arguments the core supplies itself (never required from a recipe).
@@ -383,6 +385,7 @@ class SpecBuilder:
             seed=_or_default(d.get("seed"), defaults.seed),
             device=_or_default(d.get("device"), defaults.device),
             precision=_or_default(d.get("precision"), defaults.precision),
+            init=_or_default(d.get("init"), defaults.init),
         )
 
     def check_sensors(self, sensors: dict[str, Any]) -> dict[str, SensorSpec]:

@@ -92,3 +92,36 @@ def test_missing_inputs_named() -> None:
     del inputs["b"]
     with pytest.raises(KeyError, match="'b'"):
         model(inputs)
+
+
+def _seeded(recipe: dict, seed: int = 0) -> dict[str, torch.Tensor]:
+    torch.manual_seed(seed)
+    return build_model(spec_of({**recipe, "seed": seed})).state_dict()
+
+
+def test_per_module_init_gives_a_branch_the_same_start_in_every_model() -> None:
+    full = {**copy.deepcopy(toy_recipe()), "init": "per_module"}
+    alone = copy.deepcopy(full)
+    alone["branches"] = {"c": full["branches"]["c"]}
+    alone["descriptor"] = ["c"]
+    a, b = _seeded(full), _seeded(alone)
+    assert set(b) < set(a)
+    assert all(torch.equal(a[k], b[k]) for k in b)  # encoders.c and aggregators.c
+    other = _seeded(full, seed=1)
+    assert not torch.equal(a["aggregators.c.fc.weight"], other["aggregators.c.fc.weight"])
+    # the global generator: one module after another, so the branch alone starts elsewhere
+    g_full, g_alone = _seeded(toy_recipe()), _seeded({**alone, "init": "global"})
+    assert not torch.equal(g_full["encoders.c.conv.weight"], g_alone["encoders.c.conv.weight"])
+
+
+def test_per_module_init_leaves_the_global_generator_alone() -> None:
+    torch.manual_seed(3)
+    expected = torch.rand(4)
+    torch.manual_seed(3)
+    build_model(spec_of({**toy_recipe(), "init": "per_module"}))
+    assert torch.equal(torch.rand(4), expected)
+
+
+def test_an_unknown_init_names_the_choices() -> None:
+    with pytest.raises(RecipeError, match="init.*'random' is not one of global, per_module"):
+        spec_of({**toy_recipe(), "init": "random"})
