@@ -39,6 +39,9 @@ set:
        database_sequences: [Sim01], query_sequences: [Sim03]}
   train.epochs: 3
   train.scheduler: {step_size: 2, gamma: 0.5}
+  # the committed results (docs/results/methods/) were trained before the study recipes
+  # moved to `init: per_module`; this keeps them the suite's results
+  init: global
 conditions:
   - clear
   - fog: [50, 30]   # visibility in metres (the weather plugin's fog model)

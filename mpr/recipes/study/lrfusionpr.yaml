@@ -6,6 +6,12 @@
 # extend this recipe and remove one component each.
 extends: quickstart/fusion
 name: study-lrfusionpr
+# every module draws its initial weights from its own generator (seed and module name): each
+# ablation row starts its encoders, fusers and aggregators where this recipe starts them with
+# the same seed, so rows differ by what they add or leave out, not by their initial draws.
+# Measured on seed 0 (docs/training.md): the radar branch's initial weights alone move a
+# radar-only model's AR@1 from 84.94 to 75.65.
+init: per_module
 data:
   cache: data/study/.mpr-cache
   train:
