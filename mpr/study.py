@@ -425,6 +425,15 @@ def _twin_training(key: str, digests: Mapping[str, str], trains_as: Mapping[str,
     return None
 
 
+def _prepared_as(spec: RunSpec) -> str:
+    """What preparing ``spec``'s cache depends on: its datasets, cache and representations
+    (recipes equal in these are prepared once)."""
+    data = spec.to_mapping(full=True)
+    reps = {name: sensor["representation"] for name, sensor in data["sensors"].items()
+            if name in spec.used_sensors}
+    return _digest({"data": data["data"], "representations": reps})
+
+
 def modality(spec: RunSpec) -> str:
     """L, R or LR from the dataset sensors the model reads."""
     sources = [spec.source_of(s).lower() for s in spec.used_sensors]
@@ -575,8 +584,8 @@ def run_study(
         from .study_jobs import run_parts
 
         if prepare is not None:
-            for label in dict.fromkeys(item.label for item, _ in plan):
-                prepare(next(specs[run_key(i.label, s)] for i, s in plan if i.label == label))
+            for spec in {_prepared_as(s): s for s in specs.values()}.values():
+                prepare(spec)
         result.trained, result.skipped = run_parts(
             suite, output, state, specs, digests, condition_keys, jobs=jobs, threads=threads,
             quiet=quiet, log=log)
@@ -606,9 +615,9 @@ def run_study(
                 log(f"{step}: checkpoint {done['checkpoint']} is gone; training again")
                 state.evaluations.pop(key, None)
                 done = None
-            if prepare is not None and item.label not in prepared:
+            if prepare is not None and _prepared_as(spec) not in prepared:
                 prepare(spec)
-                prepared.add(item.label)
+                prepared.add(_prepared_as(spec))
             twin = None if done or item.untrained else _twin_training(key, digests, trains_as,
                                                                        state)
             if twin is not None:

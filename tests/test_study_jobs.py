@@ -118,3 +118,16 @@ def test_a_failed_part_stops_the_study_and_keeps_the_others(town: Path,  # noqa:
     state: dict[str, Any] = json.loads((out / STATE_FILE).read_text())
     assert "scan_context/seed0" in state["evaluations"]
     assert "lidar/seed0" not in state["evaluations"]
+
+
+def test_recipes_that_read_the_same_data_are_prepared_once(town: Path,  # noqa: F811
+                                                          tmp_path: Path) -> None:
+    from mpr.study import _prepared_as
+
+    suite = load_suite(_two_seed_suite(tmp_path, town))
+    registries = get_registries()
+    keys = {(i.label, s): _prepared_as(study_spec(suite, i, s, registries))
+            for s in suite.seeds for i in suite.recipes}
+    lidar = keys[("lidar", 0)]
+    assert keys[("lidar_weighted", 0)] == keys[("lidar", 1)] == lidar
+    assert keys[("scan_context", 0)] != lidar
