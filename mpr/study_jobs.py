@@ -24,10 +24,12 @@ import json
 import os
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .errors import MprError
 from .spec import RunSpec
 
 PARTS_DIR = "parts"
@@ -83,7 +85,8 @@ def _row_done(key: str, state: Any, digest: str, conditions: Sequence[str]) -> b
 
 
 def _part_state(output: Path, part: Part, state: Any) -> Path:
-    """The part's folder, its state holding every entry the study's state has of its rows."""
+    """The part's folder, its state holding every entry the study's state has of its rows
+    (entries only the part has are kept: a study killed before it could copy them)."""
     from .study import StudyState
 
     folder = output / PARTS_DIR / part.name
@@ -94,8 +97,6 @@ def _part_state(output: Path, part: Part, state: Any) -> Path:
                              (own.evaluations, state.evaluations), (own.started, state.started)):
             if key in theirs:
                 mine[key] = theirs[key]
-            else:
-                mine.pop(key, None)
     own.save()
     return folder
 
@@ -222,7 +223,13 @@ def run_parts(
             ready, pending = wait(pending, return_when="FIRST_COMPLETED")
             for future in ready:
                 part = futures[future]
-                future.result()  # a failed part stops the study (its error is raised)
+                try:
+                    future.result()  # a failed part stops the study (its error is raised)
+                except BrokenProcessPool as exc:
+                    raise MprError(
+                        f"a worker process died while running part {part.name} (killed, or "
+                        "out of memory?); run the study again to continue where it stopped"
+                    ) from exc
                 _merge(state, output, part)
                 state.save()
                 write_csv(output / RESULTS_FILE, state.rows(order))

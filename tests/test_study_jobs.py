@@ -131,3 +131,24 @@ def test_recipes_that_read_the_same_data_are_prepared_once(town: Path,  # noqa: 
     lidar = keys[("lidar", 0)]
     assert keys[("lidar_weighted", 0)] == keys[("lidar", 1)] == lidar
     assert keys[("scan_context", 0)] != lidar
+
+
+def test_a_parts_own_progress_survives_a_study_killed_before_it_was_copied(
+        tmp_path: Path) -> None:
+    from mpr.study import StudyState
+    from mpr.study_jobs import Part, _merge, _part_state
+
+    part = Part(suite=None, seed=0, keys=("lidar/seed0", "lidar_weighted/seed0"), cost=1)
+    folder = tmp_path / PARTS_DIR / part.name
+    folder.mkdir(parents=True)
+    own = StudyState(folder / STATE_FILE, "mini-study",
+                     trainings={"lidar/seed0": {"trained": True, "checkpoint": "a.pt"}})
+    own.save()
+    study = StudyState(tmp_path / STATE_FILE, "mini-study",
+                       evaluations={"lidar_weighted/seed0": {"rows": []}})
+    _part_state(tmp_path, part, study)  # the study's state lacks the part's training
+    again = StudyState.open(folder, "mini-study")
+    assert again.trainings == {"lidar/seed0": {"trained": True, "checkpoint": "a.pt"}}
+    assert again.evaluations == {"lidar_weighted/seed0": {"rows": []}}
+    _merge(study, tmp_path, part)
+    assert study.trainings["lidar/seed0"]["checkpoint"] == "a.pt"
