@@ -142,16 +142,36 @@ def _say(tag: str, message: str) -> None:
     print(f"{tag} {message}", flush=True)
 
 
-def _run_part(suite: Any, folder: Path, tag: str, quiet: bool) -> str:
-    """One part, as a one-seed study in ``folder`` (in a worker process)."""
-    import functools
+class PartInterrupted(KeyboardInterrupt):
+    """A worker's part stopped by a signal (``signum``); the study stops as after Ctrl-C."""
 
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"a part of the study was interrupted by signal {signum}")
+        self.signum = int(signum)
+
+
+def _run_part(suite: Any, folder: Path, tag: str, quiet: bool) -> tuple[str, str]:
+    """One part, as a one-seed study in ``folder`` (in a worker process). Returns (outcome,
+    detail): ``done``, ``interrupted`` (the signal number) or ``error`` (the message). Nothing
+    is raised to the pool: an exception that does not survive pickling breaks it."""
+    import functools
+    import traceback
+
+    from .errors import MprError
     from .plugins import get_registries
+    from .signals import signal_number
     from .study import run_study
 
-    run_study(suite, folder, registries=get_registries(), quiet=quiet,
-              log=functools.partial(_say, tag), render_tables=False)
-    return folder.name
+    try:
+        run_study(suite, folder, registries=get_registries(), quiet=quiet,
+                  log=functools.partial(_say, tag), render_tables=False)
+    except KeyboardInterrupt as exc:
+        return "interrupted", str(signal_number(exc))
+    except MprError as exc:
+        return "error", str(exc)
+    except Exception:
+        return "error", traceback.format_exc()
+    return "done", ""
 
 
 def _pass_on(pool: ProcessPoolExecutor, signum: int) -> None:
@@ -210,7 +230,7 @@ def run_parts(
         f"thread{'s' if threads > 1 else ''} each (folders in {output / PARTS_DIR})")
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_start_worker, initargs=(threads,))
-    futures: dict[Future[str], Part] = {}
+    futures: dict[Future[tuple[str, str]], Part] = {}
     finished = 0
     raise_on_sigterm()
     try:
@@ -224,12 +244,16 @@ def run_parts(
             for future in ready:
                 part = futures[future]
                 try:
-                    future.result()  # a failed part stops the study (its error is raised)
+                    outcome, detail = future.result()
                 except BrokenProcessPool as exc:
                     raise MprError(
                         f"a worker process died while running part {part.name} (killed, or "
                         "out of memory?); run the study again to continue where it stopped"
                     ) from exc
+                if outcome == "interrupted":
+                    raise PartInterrupted(int(detail))
+                if outcome == "error":  # a failed part stops the study with its error
+                    raise MprError(f"part {part.name} of the study: {detail}")
                 _merge(state, output, part)
                 state.save()
                 write_csv(output / RESULTS_FILE, state.rows(order))
@@ -240,7 +264,7 @@ def run_parts(
             _pass_on(pool, signal_number(exc))
         for future in futures:
             future.cancel()
-        _wait_out(pool)
+        _wait_out(pool, list(futures))
         for part in futures.values():
             _merge(state, output, part)
         state.save()
@@ -255,12 +279,14 @@ def run_parts(
     return trained, skipped
 
 
-def _wait_out(pool: ProcessPoolExecutor) -> None:
-    """Wait for the workers to stop; each further interrupt is passed on to them."""
+def _wait_out(pool: ProcessPoolExecutor, futures: Sequence[Future[Any]]) -> None:
+    """Wait for the running parts to end, then for the workers to stop; each further
+    interrupt is passed on to them."""
     from .signals import signal_number
 
     while True:
         try:
+            wait(futures)
             pool.shutdown(wait=True, cancel_futures=True)
             return
         except KeyboardInterrupt as again:

@@ -152,3 +152,28 @@ def test_a_parts_own_progress_survives_a_study_killed_before_it_was_copied(
     assert again.evaluations == {"lidar_weighted/seed0": {"rows": []}}
     _merge(study, tmp_path, part)
     assert study.trainings["lidar/seed0"]["checkpoint"] == "a.pt"
+
+
+@pytest.mark.parametrize(("raised", "outcome"), [
+    (lambda: __import__("mpr.training.interrupt", fromlist=["x"]).TrainingInterrupted(15),
+     ("interrupted", "15")),
+    (lambda: MprError("data/x: no such folder"), ("error", "data/x: no such folder")),
+])
+def test_a_part_reports_an_interrupt_or_an_error_as_a_value(
+        raised: Any, outcome: tuple[str, str], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import pickle
+
+    import mpr.study
+    from mpr.study_jobs import _run_part
+
+    def stopped(*args: Any, **kw: Any) -> None:
+        raise raised()
+
+    monkeypatch.setattr(mpr.study, "run_study", stopped)
+    assert _run_part(None, tmp_path, "(part 1/1)", True) == outcome
+    # the training's interrupt also survives a trip between processes
+    from mpr.training.interrupt import TrainingInterrupted
+
+    back = pickle.loads(pickle.dumps(TrainingInterrupted(2, "last.pt")))
+    assert (back.signum, back.checkpoint) == (2, "last.pt")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+from typing import Any
 
 from ..signals import exit_code
 
@@ -17,6 +18,9 @@ class TrainingInterrupted(KeyboardInterrupt):
         name = signal.Signals(self.signum).name
         where = f"; checkpoint {checkpoint}" if checkpoint else ""
         super().__init__(f"training interrupted by {name}{where}")
+
+    def __reduce__(self) -> tuple[Any, tuple[int, str | None]]:
+        return type(self), (self.signum, self.checkpoint)
 
     @property
     def exit_code(self) -> int:
