@@ -561,7 +561,8 @@ def run_study(
 
     ``jobs`` > 1 runs the suite's parts (a seed's rows that share one training, or one
     untrained row) in that many worker processes of ``threads`` threads each
-    (``mpr.study_jobs``); ``train_fn`` and ``evaluate_fn`` then stay the defaults."""
+    (``mpr.study_jobs``), which train and evaluate as the defaults of ``train_fn`` and
+    ``evaluate_fn`` do."""
     from .study_report import render, write_csv
     from .tracking import resolve_uri
     from .views import shared_views
@@ -582,6 +583,10 @@ def run_study(
     serial = plan
     if jobs > 1:
         from .study_jobs import run_parts
+
+        if train_fn is not _default_train or evaluate_fn is not _default_evaluate:
+            raise MprError("a study with jobs > 1 trains and evaluates in worker processes; "
+                           "train_fn and evaluate_fn work with jobs=1 only")
 
         if prepare is not None:
             for spec in {_prepared_as(s): s for s in specs.values()}.values():
