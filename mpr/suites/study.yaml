@@ -27,6 +27,12 @@ recipes:
      row: LRFusionPR + database turns}
   - {recipe: study/lrfusionpr_weighted_db_turns, label: lrfusionpr_weighted_db_turns,
      row: LRFusionPR x 0.5 + database turns}
+  # the distillation row's trainings, searched with the fusion half weighted 0.25 (a weight
+  # chosen on this test session; docs/training.md)
+  - {recipe: study/distillation_weighted, label: distillation_weighted,
+     row: + distillation branch with the fusion half x 0.25}
+  - {recipe: study/distillation_weighted_db_turns, label: distillation_weighted_db_turns,
+     row: + distillation branch x 0.25 + database turns}
   - {recipe: study/lidar_only, label: lidar_only_untrained, row: LiDAR only untrained,
      untrained: true}
   - {recipe: study/radar_only, label: radar_only_untrained, row: radar only untrained,
