@@ -587,13 +587,12 @@ def run_study(
         if train_fn is not _default_train or evaluate_fn is not _default_evaluate:
             raise MprError("a study with jobs > 1 trains and evaluates in worker processes; "
                            "train_fn and evaluate_fn work with jobs=1 only")
-
         if prepare is not None:
             for spec in {_prepared_as(s): s for s in specs.values()}.values():
                 prepare(spec)
         result.trained, result.skipped = run_parts(
-            suite, output, state, specs, digests, condition_keys, jobs=jobs, threads=threads,
-            quiet=quiet, log=log)
+            suite, output, state, specs, digests, trains_as, condition_keys, jobs=jobs,
+            threads=threads, quiet=quiet, log=log)
         serial = []  # every row was run by a worker
     # the recipes of one seed that read the same representations render each weather
     # query once
@@ -620,9 +619,11 @@ def run_study(
                 log(f"{step}: checkpoint {done['checkpoint']} is gone; training again")
                 state.evaluations.pop(key, None)
                 done = None
-            if prepare is not None and _prepared_as(spec) not in prepared:
-                prepare(spec)
-                prepared.add(_prepared_as(spec))
+            if prepare is not None:
+                prepared_as = _prepared_as(spec)
+                if prepared_as not in prepared:
+                    prepare(spec)
+                    prepared.add(prepared_as)
             twin = None if done or item.untrained else _twin_training(key, digests, trains_as,
                                                                        state)
             if twin is not None:

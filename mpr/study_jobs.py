@@ -49,17 +49,18 @@ class Part:
         return f"seed{self.seed}-{self.keys[0].split('/')[0]}"
 
 
-def study_parts(suite: Any, specs: Mapping[str, RunSpec]) -> list[Part]:
-    """The suite's parts: per seed, the rows with one training fingerprint together (untrained
-    rows alone), in the suite's order."""
-    from .study import run_key, training_fingerprint
+def study_parts(suite: Any, specs: Mapping[str, RunSpec],
+                trains_as: Mapping[str, str]) -> list[Part]:
+    """The suite's parts: per seed, the rows with one training fingerprint (``trains_as``:
+    each run key's) together, untrained rows alone, in the suite's order."""
+    from .study import run_key
 
     groups: dict[tuple[Any, ...], list[Any]] = {}
     for seed in suite.seeds:
         for item in suite.recipes:
-            spec = specs[run_key(item.label, seed)]
+            key = run_key(item.label, seed)
             group = (seed, "untrained", item.label) if item.untrained else (
-                seed, training_fingerprint(spec))
+                seed, trains_as[key])
             groups.setdefault(group, []).append(item)
     parts = []
     for (seed, *_), items in groups.items():
@@ -103,7 +104,9 @@ def _part_state(output: Path, part: Part, state: Any) -> Path:
 
 def _merge(state: Any, output: Path, part: Part) -> None:
     """Copy the part's entries of its rows into the study's state (not saved)."""
-    path = output / PARTS_DIR / part.name / "state.json"
+    from .study import STATE_FILE
+
+    path = output / PARTS_DIR / part.name / STATE_FILE
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -183,12 +186,11 @@ def _pass_on(pool: ProcessPoolExecutor, signum: int) -> None:
 
 def _ensure_experiment(specs: Mapping[str, RunSpec]) -> None:
     """Create the suite's MLflow experiment before the workers start (not one per worker)."""
-    from .tracking import ensure_experiment, experiment_name, resolve_uri
+    from .tracking import ensure_experiment, resolve_uri
 
     spec = next(iter(specs.values()))
-    data = spec.to_mapping()
-    if (data.get("tracking") or {}).get("enabled", True):
-        ensure_experiment(resolve_uri(data), experiment_name(data))
+    if spec.tracking.enabled:
+        ensure_experiment(resolve_uri(spec.to_mapping()), spec.experiment)
 
 
 def run_parts(
@@ -197,6 +199,7 @@ def run_parts(
     state: Any,
     specs: Mapping[str, RunSpec],
     digests: Mapping[str, str],
+    trains_as: Mapping[str, str],
     conditions: Sequence[str],
     *,
     jobs: int,
@@ -214,7 +217,7 @@ def run_parts(
     from .study_report import write_csv
 
     order = list(specs)
-    parts = study_parts(suite, specs)
+    parts = study_parts(suite, specs, trains_as)
     done = {k for k in order if _row_done(k, state, digests[k], conditions)}
     todo = [p for p in parts if not all(k in done for k in p.keys)]
     skipped = [k for k in order if any(k in p.keys for p in parts if p not in todo)]

@@ -44,7 +44,9 @@ def test_parts_group_a_seeds_rows_that_share_a_training(town: Path,  # noqa: F81
     registries = get_registries()
     specs = {run_key(i.label, s): study_spec(suite, i, s, registries)
              for s in suite.seeds for i in suite.recipes}
-    parts = study_parts(suite, specs)
+    from mpr.study import training_fingerprint
+
+    parts = study_parts(suite, specs, {k: training_fingerprint(s) for k, s in specs.items()})
     assert [p.keys for p in parts] == [
         ("lidar/seed0", "lidar_weighted/seed0"), ("lidar_untrained/seed0",),
         ("scan_context/seed0",),
