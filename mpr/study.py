@@ -563,6 +563,7 @@ def run_study(
     untrained row) in that many worker processes of ``threads`` threads each
     (``mpr.study_jobs``), which train and evaluate as the defaults of ``train_fn`` and
     ``evaluate_fn`` do."""
+    from .evaluation.descriptor_memo import shared_descriptors
     from .study_report import render, write_csv
     from .tracking import resolve_uri
     from .views import shared_views
@@ -595,8 +596,8 @@ def run_study(
             threads=threads, quiet=quiet, log=log)
         serial = []  # every row was run by a worker
     # the recipes of one seed that read the same representations render each weather
-    # query once
-    with shared_views():
+    # query once; the rows of one training compute each descriptor once
+    with shared_views(), shared_descriptors():
         for n, (item, seed) in enumerate(serial, 1):
             key = run_key(item.label, seed)
             spec = specs[key]

@@ -11,9 +11,10 @@ Every training and evaluation is seeded on its own, so a row's numbers do not de
 part or the process that ran it: they equal a serial run's at the same thread count. Parts
 are started largest first (trained parts before untrained rows) so that the processes finish
 together. A worker keeps the weather views it rendered (``mpr.views.remembered_views``) for
-the parts it runs next, and leaves the terminal's process group: Ctrl-C reaches the main
-process, which passes it on once to every worker, so each training stops at its next step with
-its checkpoint saved.
+the parts it runs next, and the descriptors it computed (``mpr.evaluation.descriptor_memo``:
+the rows of a part, which share one training, compute each once); it leaves the terminal's
+process group: Ctrl-C reaches the main process, which passes it on once to every worker, so
+each training stops at its next step with its checkpoint saved.
 """
 
 from __future__ import annotations
@@ -126,7 +127,8 @@ _WORKER: dict[str, Any] = {}
 
 
 def _start_worker(threads: int) -> None:
-    """A worker's set-up: its thread count, its own process group, one views memo."""
+    """A worker's set-up: its thread count, its own process group, one views memo and one
+    descriptors memo."""
     os.environ["OMP_NUM_THREADS"] = str(threads)  # the training's loader processes too
     import torch
 
@@ -134,11 +136,15 @@ def _start_worker(threads: int) -> None:
     if hasattr(os, "setpgid"):
         with contextlib.suppress(OSError):
             os.setpgid(0, 0)  # Ctrl-C goes to the main process, which passes it on
+    from .evaluation.descriptor_memo import remembered_descriptors
     from .views import remembered_views
 
     memo = remembered_views()
     memo.__enter__()
     _WORKER["views"] = memo
+    descriptors = remembered_descriptors()
+    descriptors.__enter__()
+    _WORKER["descriptors"] = descriptors
 
 
 def _say(tag: str, message: str) -> None:

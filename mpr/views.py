@@ -200,40 +200,45 @@ class Renderer:
         return out
 
 
-class RenderedViews:
-    """A bounded, least-recently-used memo of frames rendered under a view, in memory.
-
-    Evaluations that read the same prepared dataset with the same representations, views and
-    seed (a study's recipes with one seed) render each weather query once. The key holds the
-    view's key, the seed, the frame id and every rendered sensor's cache entry (dataset and
-    representation settings), so a hit is the image that would have been rendered.
-    """
+class ArrayMemo:
+    """A bounded, least-recently-used memo of {name: array} values by key, in memory; a value
+    larger than the bound is not kept."""
 
     def __init__(self, max_bytes: int) -> None:
         self.max_bytes = int(max_bytes)
         self.bytes = 0
         self.hits = 0
         self.misses = 0
-        self._images: OrderedDict[tuple, dict[str, np.ndarray]] = OrderedDict()
+        self._values: OrderedDict[tuple, dict[str, np.ndarray]] = OrderedDict()
 
     def get(self, key: tuple) -> dict[str, np.ndarray] | None:
-        found = self._images.get(key)
+        found = self._values.get(key)
         if found is None:
             self.misses += 1
             return None
-        self._images.move_to_end(key)
+        self._values.move_to_end(key)
         self.hits += 1
         return found
 
-    def put(self, key: tuple, images: dict[str, np.ndarray]) -> None:
-        size = sum(int(v.nbytes) for v in images.values())
-        if size > self.max_bytes or key in self._images:
+    def put(self, key: tuple, value: dict[str, np.ndarray]) -> None:
+        size = sum(int(v.nbytes) for v in value.values())
+        if size > self.max_bytes or key in self._values:
             return
-        self._images[key] = images
+        self._values[key] = value
         self.bytes += size
         while self.bytes > self.max_bytes:
-            _, old = self._images.popitem(last=False)
+            _, old = self._values.popitem(last=False)
             self.bytes -= sum(int(v.nbytes) for v in old.values())
+
+
+class RenderedViews(ArrayMemo):
+    """A bounded memo of frames rendered under a view.
+
+    Evaluations that read the same prepared dataset with the same representations, views and
+    seed (a study's recipes with one seed) render each weather query once. The key holds the
+    view's key, the seed, the frame id and every rendered sensor's cache entry (dataset and
+    representation settings), so a hit is the image that would have been rendered.
+    """
 
 
 _ACTIVE_MEMO: list[RenderedViews] = []

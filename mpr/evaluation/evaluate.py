@@ -24,6 +24,7 @@ from ..registry import Registries
 from ..retrievers import build_retriever, chosen_retriever
 from ..spec import Component, RunSpec
 from ..views import ViewImages
+from .descriptor_memo import Network, active_memo, memo_descriptors, network_of
 from .loading import load_model
 from .metrics import evaluate_matches, percent_n
 from .outputs import OutputFolder, save_outputs, write_results
@@ -126,6 +127,8 @@ def evaluate(
     requested = check_precision(precision or spec.run.precision)
     dev = resolve_device(device or spec.run.device)
     prepare_model(model, dev)
+    # inside remembered_descriptors: the weights are hashed once for the memo's keys
+    network = network_of(model, spec) if active_memo() is not None else None
     from ..data.pipeline import DataPipeline
 
     tests = test_splits(spec, splits)
@@ -186,7 +189,8 @@ def evaluate(
                     if n not in report.notes:
                         report.notes.append(n)
                 db_ids[label] = _evaluate_split(
-                    report, label, pipeline, model, variants, precisions, spec, dev, progress
+                    report, label, pipeline, model, variants, precisions, spec, dev, progress,
+                    network,
                 )
             write_results(report, folder, db_ids, settings.top_k_saved)
             save_outputs(report, folder, tracker)
@@ -232,8 +236,13 @@ def _evaluate_split(
     spec: RunSpec,
     device: Any,
     progress: ProgressFactory | None,
+    network: Network | None = None,
 ) -> list[str]:
-    """Every variant row of one split into ``report``; returns the split's database ids."""
+    """Every variant row of one split into ``report``; returns the split's database ids.
+
+    With ``network`` (the model's, inside ``remembered_descriptors``) descriptors computed
+    before in this process for the same network, images, frames and settings are reused.
+    """
     from ..data.split import has_neighbour
     from ..inference import compute_descriptors
 
@@ -259,12 +268,21 @@ def _evaluate_split(
         """Under torchrun each process computes its part; every process gets all rows."""
         from .. import distributed
 
+        def gather(compute: Callable[[list[str]], np.ndarray]) -> np.ndarray:
+            return distributed.gather_rows(ids, compute, f"{label} {what}")
+
+        if network is not None:
+            found = memo_descriptors(network, model, source, ids, settings.batch_size, device,
+                                     prec, gather, lambda: describe(what))
+            if found is not None:
+                return found
+
         def compute(some: list[str]) -> np.ndarray:
             return compute_descriptors(
                 model, source, some, settings.batch_size, device, prec, progress=describe(what)
             )
 
-        return distributed.gather_rows(ids, compute, f"{label} {what}")
+        return gather(compute)
 
     retriever = build_retriever(spec.registries, chosen_retriever(settings))
     turns, turn_notes = database_turns(settings, pipeline.renderer)
