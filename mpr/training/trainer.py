@@ -219,6 +219,8 @@ class Trainer:
         self.position: dict[str, Any] | None = None  # mid-epoch state to go on from
         self.tracking_uri: str | None = None  # the run's tracking store (kept in checkpoints)
         self._updating = False
+        #: the model's buffers as the running step found them (None outside a step)
+        self._step_buffers: list[torch.Tensor] | None = None
 
     def _check_translation(self) -> None:
         """Fail before any work when a sensor's data cannot be translated."""
@@ -346,6 +348,9 @@ class Trainer:
         local = b // self.parts
         self.net.train()
         self.optimizer.zero_grad(set_to_none=True)
+        # a forward pass moves the batch-norm statistics: an interrupt before the update
+        # puts them back, so that the step is redone on resume from where it began
+        self._step_buffers = [b.detach().clone() for b in self.model.buffers()]
         sums: dict[str, float] = {}
         for micro in range(acc):
             part = self.world.rank * acc + micro
@@ -370,6 +375,7 @@ class Trainer:
                 sums[key] = sums.get(key, 0.0) + value
         distributed.average_gradients(self.loss_params, f"epoch {epoch}, step {step + 1}")
         self._updating = True
+        self._step_buffers = None
         self.optimizer.step()
         self._updating = False
         self.hashes.record(self.model, self.loss_params, epoch, step)
@@ -510,6 +516,11 @@ class Trainer:
         """Save where training stands (unless the interrupt hit an optimizer update) and raise
         :class:`TrainingInterrupted`."""
         saved: str | None = None
+        if self._step_buffers is not None and not self._updating:
+            with torch.no_grad():
+                for buffer, before in zip(self.model.buffers(), self._step_buffers, strict=True):
+                    buffer.copy_(before)
+            self._step_buffers = None
         if not self.world.main:
             saved = str(last)
         elif not self._updating:
