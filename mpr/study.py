@@ -312,7 +312,9 @@ class StudyState:
     suite: str
     trainings: dict[str, dict[str, Any]] = field(default_factory=dict)
     evaluations: dict[str, dict[str, Any]] = field(default_factory=dict)
-    started: dict[str, float] = field(default_factory=dict)
+    #: run key -> the training in progress: start time, training fingerprint and, once
+    #: interrupted, the checkpoint it saved (a bare start time in older state files)
+    started: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def open(cls, folder: Path, suite: str) -> StudyState:
@@ -334,12 +336,13 @@ class StudyState:
         _write_json(self.path, {"suite": self.suite, "trainings": self.trainings,
                                 "evaluations": self.evaluations, "started": self.started})
 
-    def rows(self, order: Sequence[str] = ()) -> list[dict[str, Any]]:
-        """Every evaluation's rows: the run keys in ``order`` first (the suite's plan, so
-        that tables list the recipes as the suite does, resumed or not), then the rest."""
-        keys = [k for k in order if k in self.evaluations]
-        keys += [k for k in self.evaluations if k not in keys]
-        return [row for k in keys for row in self.evaluations[k]["rows"]]
+    def rows(self, order: Sequence[str]) -> list[dict[str, Any]]:
+        """The rows of the evaluations of the run keys ``order`` (the suite's plan), in that
+        order, so that tables list the recipes as the suite does, resumed or not. A row or
+        seed taken out of the suite leaves the tables; its evaluation stays in the state
+        and is used again if it comes back unchanged."""
+        return [row for k in order if k in self.evaluations
+                for row in self.evaluations[k]["rows"]]
 
 
 # ---- running -------------------------------------------------------------------------------
@@ -520,10 +523,10 @@ def _weather_arguments(suite: Suite) -> tuple[list[float], list[dict[str, Any]]]
     return rotate, weather
 
 
-def _default_train(spec: RunSpec, quiet: bool) -> Any:
+def _default_train(spec: RunSpec, quiet: bool, resume: str | None = None) -> Any:
     from .training import train
 
-    return train(spec, quiet=quiet)
+    return train(spec, resume=resume, quiet=quiet)
 
 
 def _default_evaluate(spec: RunSpec, **kw: Any) -> Any:
@@ -549,7 +552,7 @@ def run_study(
     registries: Registries,
     quiet: bool = False,
     log: Log = print,
-    train_fn: Callable[[RunSpec, bool], Any] = _default_train,
+    train_fn: Callable[..., Any] = _default_train,
     evaluate_fn: Callable[..., Any] = _default_evaluate,
     prepare: Callable[[RunSpec], None] | None = None,
     eval_progress: Callable[[], contextlib.AbstractContextManager[Any]] | None = None,
@@ -562,7 +565,8 @@ def run_study(
     ``jobs`` > 1 runs the suite's parts (a seed's rows that share one training, or one
     untrained row) in that many worker processes of ``threads`` threads each
     (``mpr.study_jobs``), which train and evaluate as the defaults of ``train_fn`` and
-    ``evaluate_fn`` do."""
+    ``evaluate_fn`` do. ``train_fn(spec, quiet)`` trains a row; it is called as
+    ``train_fn(spec, quiet, checkpoint)`` to go on with a training that was interrupted."""
     from .evaluation.descriptor_memo import shared_descriptors
     from .study_report import render, write_csv
     from .tracking import resolve_uri
@@ -635,7 +639,8 @@ def run_study(
                                         "training_fingerprint": trains_as[key]}
                 state.save()
             if done is None:
-                done = _train_one(spec, step, key, state, train_fn, quiet, log, item.untrained)
+                done = _train_one(spec, step, key, state, train_fn, quiet, log, item.untrained,
+                                  trains_as[key])
                 state.trainings[key] = {**done, "fingerprint": digest,
                                         "training_fingerprint": trains_as[key]}
                 state.started.pop(key, None)
@@ -683,28 +688,50 @@ def run_study(
     return result
 
 
+def _stopped_checkpoint(started: Any, training_digest: str) -> str | None:
+    """The checkpoint an interrupted training of this row saved, when it is still there and
+    was trained with the same settings (``state.started`` entries of older studies are bare
+    start times)."""
+    if not isinstance(started, dict) or started.get("training_fingerprint") != training_digest:
+        return None
+    checkpoint = started.get("checkpoint")
+    return checkpoint if checkpoint and Path(checkpoint).is_file() else None
+
+
 def _train_one(spec: RunSpec, step: str, key: str, state: StudyState,
-               train_fn: Callable[[RunSpec, bool], Any], quiet: bool, log: Log,
-               untrained: bool = False) -> dict:
+               train_fn: Callable[..., Any], quiet: bool, log: Log,
+               untrained: bool = False, training_digest: str = "") -> dict:
+    """Train one row, going on from the checkpoint of an interrupted training of it (the
+    trainer resumes exactly where it stopped); an interrupt records that checkpoint."""
+    from .training.interrupt import TrainingInterrupted
     from .training.trainer import NothingToTrain
 
     if untrained:
         log(f"{step}: untrained row; evaluating the model as built")
         return {"trained": False, "checkpoint": None, "run_id": None}
-    if key in state.started:
+    resume = _stopped_checkpoint(state.started.get(key), training_digest)
+    if resume:
+        log(f"{step}: going on with the training interrupted before ({resume})")
+    elif key in state.started:
         log(f"{step}: the training started before did not finish; training from the start")
     if not _trainable(spec):
         log(f"{step}: the model has no trainable parameters; evaluating it as built")
         return {"trained": False, "checkpoint": None, "run_id": None}
-    state.started[key] = time.time()
+    state.started[key] = {"at": time.time(), "training_fingerprint": training_digest}
     state.save()
     start = time.monotonic()
     log(f"{step}: training ({spec.train.epochs} epochs)")
     try:
-        trained = train_fn(spec, quiet)
+        trained = train_fn(spec, quiet, resume) if resume else train_fn(spec, quiet)
     except NothingToTrain:
         log(f"{step}: nothing to train; evaluating the model as built")
         return {"trained": False, "checkpoint": None, "run_id": None}
+    except TrainingInterrupted as stopped:
+        if stopped.checkpoint:
+            state.started[key] = {**state.started[key],
+                                  "checkpoint": str(Path(stopped.checkpoint).resolve())}
+            state.save()
+        raise
     log(f"{step}: trained in {time.monotonic() - start:.0f} s: {trained.checkpoint}")
     return {"trained": True, "checkpoint": str(Path(trained.checkpoint).resolve()),
             "run_id": trained.run_id}

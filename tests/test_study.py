@@ -202,6 +202,64 @@ def test_a_mini_suite_runs_end_to_end_and_resumes(town: Path, tmp_path: Path) ->
     assert (docs / "results.csv").read_text() == (out / "results.csv").read_text()
 
 
+def test_an_interrupted_training_goes_on_from_its_checkpoint_to_the_same_weights(
+        town: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    from mpr.checkpoint import load_checkpoint
+    from mpr.training import TrainingInterrupted
+    from mpr.training import trainer as trainer_module
+
+    data = yaml.safe_load(_suite_file(tmp_path, town).read_text())
+    data["recipes"] = data["recipes"][:1]
+    data["conditions"] = ["clear"]
+    data["set"]["train.epochs"] = 2
+    suite = parse_suite(data, tmp_path / "mini.yaml")
+    registries = get_registries()
+    real_loss = trainer_module.total_loss
+    calls = {"n": 0}
+
+    def loss_killed_at_step_three(*args: Any, **kw: Any) -> Any:
+        calls["n"] += 1
+        if calls["n"] == 3:  # the first step of the second epoch
+            raise KeyboardInterrupt
+        return real_loss(*args, **kw)
+
+    monkeypatch.setattr(trainer_module, "total_loss", loss_killed_at_step_three)
+    out = tmp_path / "study"
+    with pytest.raises(TrainingInterrupted):
+        run_study(suite, out, registries=registries, quiet=True, log=lambda _: None)
+    import json
+
+    started = json.loads((out / STATE_FILE).read_text())["started"]["lidar/seed0"]
+    assert Path(started["checkpoint"]).is_file()
+    monkeypatch.setattr(trainer_module, "total_loss", real_loss)
+
+    resumed_from: list[str | None] = []
+
+    def recording_train(spec: Any, quiet: bool, resume: str | None = None) -> Any:
+        resumed_from.append(resume)
+        return _default_train(spec, quiet, resume)
+
+    lines: list[str] = []
+    resumed = run_study(suite, out, registries=registries, quiet=True, log=lines.append,
+                        train_fn=recording_train)
+    assert resumed_from == [started["checkpoint"]]
+    assert any("going on with the training interrupted before" in line for line in lines)
+    # the same suite trained in one go, in another folder, ends with the same weights
+    data["set"]["train.output"] = str(tmp_path / "runs_once")
+    once = run_study(parse_suite(data, tmp_path / "mini.yaml"), tmp_path / "once",
+                     registries=registries, quiet=True, log=lambda _: None)
+    states = [json.loads((folder / STATE_FILE).read_text())["trainings"]["lidar/seed0"]
+              for folder in (out, tmp_path / "once")]
+    weights = [load_checkpoint(Path(s["checkpoint"]))["model"] for s in states]
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    ar1 = [[r["value"] for r in result.rows if r["metric"] == "ar1"]
+           for result in (resumed, once)]
+    assert ar1[0] == ar1[1]
+
+
 def test_an_untrained_row_is_evaluated_as_built_and_never_trained(town: Path,
                                                                   tmp_path: Path) -> None:
     data = yaml.safe_load(_suite_file(tmp_path, town).read_text())
@@ -270,6 +328,17 @@ def test_rows_that_differ_only_in_what_training_ignores_share_one_training(
     assert order == ["lidar", "lidar_weighted", "lidar_epochs"]
     with open(out / "results.csv", newline="") as handle:
         assert list(dict.fromkeys(r["recipe"] for r in csv.DictReader(handle))) == order
+    # a row taken out of the suite leaves results.csv; put back unchanged, it is not redone
+    fewer = dataclasses.replace(suite, recipes=suite.recipes[:2])
+    trimmed = run_study(fewer, out, registries=get_registries(), quiet=True,
+                        log=lines.append, train_fn=counting_train)
+    assert list(dict.fromkeys(r["recipe"] for r in trimmed.rows)) == order[:2]
+    with open(out / "results.csv", newline="") as handle:
+        assert {r["recipe"] for r in csv.DictReader(handle)} == set(order[:2])
+    trains.clear()
+    back = run_study(suite, out, registries=get_registries(), quiet=True, log=lines.append,
+                     train_fn=counting_train)
+    assert trains == [] and len(back.skipped) == 3
 
 
 def test_settings_added_later_leave_fingerprints_alone_at_their_defaults() -> None:
