@@ -20,7 +20,7 @@ import zlib
 from collections import OrderedDict
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -243,16 +243,24 @@ class RenderedViews(ArrayMemo):
 
 _ACTIVE_MEMO: list[RenderedViews] = []
 
+MemoT = TypeVar("MemoT", bound=ArrayMemo)
+
+
+@contextlib.contextmanager
+def active_memo_block(stack: list[MemoT], memo: MemoT) -> Iterator[MemoT]:
+    """``memo`` on top of ``stack`` (the memos in use) for the block."""
+    stack.append(memo)
+    try:
+        yield memo
+    finally:
+        stack.remove(memo)
+
 
 @contextlib.contextmanager
 def remembered_views(max_bytes: int = 3 << 30) -> Iterator[RenderedViews]:
     """Within the block, :class:`ViewImages` given a ``memo_key`` share rendered frames."""
-    memo = RenderedViews(max_bytes)
-    _ACTIVE_MEMO.append(memo)
-    try:
+    with active_memo_block(_ACTIVE_MEMO, RenderedViews(max_bytes)) as memo:
         yield memo
-    finally:
-        _ACTIVE_MEMO.remove(memo)
 
 
 @contextlib.contextmanager

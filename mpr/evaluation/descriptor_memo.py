@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..refs import DESCRIPTOR_KEY
-from ..views import ArrayMemo, View, ViewImages
+from ..views import ArrayMemo, View, ViewImages, active_memo_block
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..components import ProgressCallback
@@ -46,12 +46,8 @@ _ACTIVE: list[DescriptorMemo] = []
 def remembered_descriptors(max_bytes: int = DEFAULT_BYTES) -> Iterator[DescriptorMemo]:
     """Within the block, evaluations reuse the descriptors computed before (up to
     ``max_bytes``, the least recently used dropped first)."""
-    memo = DescriptorMemo(max_bytes)
-    _ACTIVE.append(memo)
-    try:
+    with active_memo_block(_ACTIVE, DescriptorMemo(max_bytes)) as memo:
         yield memo
-    finally:
-        _ACTIVE.remove(memo)
 
 
 @contextlib.contextmanager
