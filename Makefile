@@ -32,6 +32,10 @@ results: $(STAMP)
 	for suite in $(RESULTS); do \
 	  $(BIN)/mpr study $$suite --render-only --quiet --output docs/results/$$suite || exit 1; \
 	done
+	$(BIN)/python scripts/fusion_margin.py docs/results/study/results.csv \
+	  --pair lrfusionpr=lidar_only,radar_only \
+	  --pair lrfusionpr_db_turns=lidar_only_db_turns,radar_only_db_turns \
+	  --output docs/results/study/fusion_margin.md
 	$(BIN)/python scripts/embed_results.py README.md
 
 clean:
