@@ -11,10 +11,17 @@ name: methods
 description: every method on the study town x 3 seeds, clear / fog 50, 30 m / snow / 180 deg
 synthesize: {preset: study, seed: 0}
 recipes:
-  - {recipe: study/lrfusionpr, label: lrfusionpr, row: LRFusionPR}
+  # the committed results were trained with the structure-aware loss held at weight 5 and
+  # searched with equal halves, before the study recipe decayed it and weighted the fusion
+  # half 0.25: these overrides keep them the suite's results
+  - {recipe: study/lrfusionpr, label: lrfusionpr, row: LRFusionPR,
+     set: {branches.fusion.weight: 1.0, losses: &held_losses [
+       {name: triplet, weight: 1.0, margin: 0.5},
+       {name: triplet, weight: 1.0, margin: 0.5, on: radar},
+       {name: structure_aware, weight: 5.0, teacher: fusion, student: radar, beta: 0.0002}]}}
   # the same trainings, searched with the fusion half x 0.5 and the database turned
   - {recipe: study/lrfusionpr_weighted_db_turns, label: lrfusionpr_weighted_db_turns,
-     row: LRFusionPR x 0.5 + database turns}
+     row: LRFusionPR x 0.5 + database turns, set: {losses: *held_losses}}
   - {recipe: study/lidar_only, label: lidar_only, row: LRFusionPR LiDAR only}
   - {recipe: study/radar_only, label: radar_only, row: LRFusionPR radar only}
   - {recipe: methods/scan_context, label: scan_context, row: Scan Context}

@@ -14,8 +14,12 @@ recipes:
   - {recipe: study/cross_attention, label: cross_attention, row: + polar cross-attention}
   - {recipe: study/distillation, label: distillation, row: + distillation branch}
   - {recipe: study/lrfusionpr, label: lrfusionpr, row: + structure-aware loss (LRFusionPR)}
-  # the same trainings as the row above (branch weights are not trained with), searched with
-  # the fusion half weighted 0.5
+  # the same trainings as the two rows above (branch weights are not trained with), searched
+  # with both halves at weight 1 (the paper's descriptor) and with the fusion half x 0.5
+  - {recipe: study/distillation_equal, label: distillation_equal,
+     row: + distillation branch with the halves equal}
+  - {recipe: study/lrfusionpr_equal, label: lrfusionpr_equal,
+     row: LRFusionPR with the halves equal (the paper's descriptor)}
   - {recipe: study/lrfusionpr_weighted, label: lrfusionpr_weighted,
      row: LRFusionPR with the fusion half x 0.5}
   # the same trainings again, the database also described at three sub-stride turns
@@ -27,12 +31,6 @@ recipes:
      row: LRFusionPR + database turns}
   - {recipe: study/lrfusionpr_weighted_db_turns, label: lrfusionpr_weighted_db_turns,
      row: LRFusionPR x 0.5 + database turns}
-  # the distillation row's trainings, searched with the fusion half weighted 0.25 (a weight
-  # chosen on this test session; docs/training.md)
-  - {recipe: study/distillation_weighted, label: distillation_weighted,
-     row: + distillation branch with the fusion half x 0.25}
-  - {recipe: study/distillation_weighted_db_turns, label: distillation_weighted_db_turns,
-     row: + distillation branch x 0.25 + database turns}
   - {recipe: study/lidar_only, label: lidar_only_untrained, row: LiDAR only untrained,
      untrained: true}
   - {recipe: study/radar_only, label: radar_only_untrained, row: radar only untrained,

@@ -24,6 +24,21 @@ data:
     town:
       {name: mulran, root: data/study, split: generic, part: test, test_centres: [],
        database_sequences: [Sim01], query_sequences: [Sim03]}
+# The structure-aware loss decays over the run as the reference decays it on MulRan (factor
+# 1 / (1 + exp(10 (e / 3 - 0.5))) at epoch e: 0.84, 0.16, 0.01). Held at weight 5 for the three
+# epochs it pulled the radar branch 3 to 4 points below a radar-only model (radar half alone:
+# 77.76 / 78.12 on seeds 0 / 1 against 80.59 / 80.82 decayed; docs/training.md).
+losses:
+  - {name: triplet, weight: 1.0, margin: 0.5}
+  - {name: triplet, weight: 1.0, margin: 0.5, on: radar}
+  - {name: structure_aware, weight: 5.0, teacher: fusion, student: radar, beta: 0.0002,
+     decay: sigmoid, decay_epochs: 3}
+# The fusion half of the descriptor weighted 0.25 at retrieval (a sixteenth of its share of
+# every squared distance). In dense fog and snow the fusion half is mostly LiDAR noise; the
+# weight lets the radar half decide there. Training ignores it (one training serves every
+# weight); `study/lrfusionpr_equal` is the paper's descriptor, both halves at weight 1.
+branches:
+  fusion: {weight: 0.25}
 # About 3.5 times the quickstart's training tuples per epoch: 3 epochs are about 1.3 times
 # its tuples.
 train:
