@@ -700,7 +700,7 @@ def _stopped_checkpoint(started: Any, training_digest: str) -> str | None:
 
 def _train_one(spec: RunSpec, step: str, key: str, state: StudyState,
                train_fn: Callable[..., Any], quiet: bool, log: Log,
-               untrained: bool = False, training_digest: str = "") -> dict:
+               untrained: bool, training_digest: str) -> dict:
     """Train one row, going on from the checkpoint of an interrupted training of it (the
     trainer resumes exactly where it stopped); an interrupt records that checkpoint."""
     from .training.interrupt import TrainingInterrupted

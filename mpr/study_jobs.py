@@ -139,12 +139,10 @@ def _start_worker(threads: int) -> None:
     from .evaluation.descriptor_memo import remembered_descriptors
     from .views import remembered_views
 
-    memo = remembered_views()
-    memo.__enter__()
-    _WORKER["views"] = memo
-    descriptors = remembered_descriptors()
-    descriptors.__enter__()
-    _WORKER["descriptors"] = descriptors
+    memos = contextlib.ExitStack()  # in use for the worker's life
+    memos.enter_context(remembered_views())
+    memos.enter_context(remembered_descriptors())
+    _WORKER["memos"] = memos
 
 
 def _say(tag: str, message: str) -> None:

@@ -18,7 +18,7 @@ import contextlib
 import math
 import zlib
 from collections import OrderedDict
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -257,6 +257,17 @@ def active_memo_block(stack: list[MemoT], memo: MemoT) -> Iterator[MemoT]:
 
 
 @contextlib.contextmanager
+def shared_memo_block(stack: list[MemoT], make: Callable[[], MemoT]) -> Iterator[MemoT]:
+    """The memo on top of ``stack`` if one is in use (the block shares it), else ``make()``'s,
+    in use for the block."""
+    if stack:
+        yield stack[-1]
+    else:
+        with active_memo_block(stack, make()) as memo:
+            yield memo
+
+
+@contextlib.contextmanager
 def remembered_views(max_bytes: int = 3 << 30) -> Iterator[RenderedViews]:
     """Within the block, :class:`ViewImages` given a ``memo_key`` share rendered frames."""
     with active_memo_block(_ACTIVE_MEMO, RenderedViews(max_bytes)) as memo:
@@ -267,11 +278,8 @@ def remembered_views(max_bytes: int = 3 << 30) -> Iterator[RenderedViews]:
 def shared_views(max_bytes: int = 3 << 30) -> Iterator[RenderedViews]:
     """:func:`remembered_views` unless a memo is active already, which the block then uses
     (a study worker keeps one memo over all the parts it runs)."""
-    if _ACTIVE_MEMO:
-        yield _ACTIVE_MEMO[-1]
-    else:
-        with remembered_views(max_bytes) as memo:
-            yield memo
+    with shared_memo_block(_ACTIVE_MEMO, lambda: RenderedViews(max_bytes)) as memo:
+        yield memo
 
 
 class ViewImages:

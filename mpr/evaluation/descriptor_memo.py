@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..refs import DESCRIPTOR_KEY
-from ..views import ArrayMemo, View, ViewImages, active_memo_block
+from ..views import ArrayMemo, View, ViewImages, active_memo_block, shared_memo_block
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..components import ProgressCallback
@@ -54,11 +54,8 @@ def remembered_descriptors(max_bytes: int = DEFAULT_BYTES) -> Iterator[Descripto
 def shared_descriptors(max_bytes: int = DEFAULT_BYTES) -> Iterator[DescriptorMemo]:
     """:func:`remembered_descriptors` unless a memo is active already, which the block then
     uses (a study worker keeps one memo over all the parts it runs)."""
-    if _ACTIVE:
-        yield _ACTIVE[-1]
-    else:
-        with remembered_descriptors(max_bytes) as memo:
-            yield memo
+    with shared_memo_block(_ACTIVE, lambda: DescriptorMemo(max_bytes)) as memo:
+        yield memo
 
 
 def active_memo() -> DescriptorMemo | None:

@@ -516,7 +516,7 @@ class Trainer:
         """Save where training stands (unless the interrupt hit an optimizer update) and raise
         :class:`TrainingInterrupted`."""
         saved: str | None = None
-        if self._step_buffers is not None and not self._updating:
+        if self._step_buffers is not None:  # inside a step, before its update
             with torch.no_grad():
                 for buffer, before in zip(self.model.buffers(), self._step_buffers, strict=True):
                     buffer.copy_(before)
