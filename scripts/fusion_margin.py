@@ -46,17 +46,17 @@ def _mean(xs: list[float]) -> float:
 
 def margins(values: Values, conditions: list[str], fused: str,
             singles: list[str]) -> list[tuple[str, str, float, dict[int, float]]]:
-    """Per condition: the best single row (by mean), the mean margin and each seed's margin."""
+    """Per condition: the best single row (by mean), the mean margin and each seed's margin,
+    over the seeds every row has in that condition (a condition without one is left out)."""
     out = []
     for condition in conditions:
-        fused_by_seed = values[fused][condition]
-        best = max(singles, key=lambda s: _mean(list(values[s][condition].values())))
-        single_by_seed = values[best][condition]
-        seeds = sorted(set(fused_by_seed) & set(single_by_seed))
-        per_seed = {
-            s: fused_by_seed[s] - max(values[r][condition][s] for r in singles) for s in seeds
-        }
-        mean = _mean([fused_by_seed[s] for s in seeds]) - _mean([single_by_seed[s] for s in seeds])
+        rows = {r: values[r].get(condition, {}) for r in [fused, *singles]}
+        seeds = sorted(set.intersection(*(set(by_seed) for by_seed in rows.values())))
+        if not seeds:
+            continue
+        best = max(singles, key=lambda r: _mean([rows[r][s] for s in seeds]))
+        per_seed = {s: rows[fused][s] - max(rows[r][s] for r in singles) for s in seeds}
+        mean = _mean([rows[fused][s] for s in seeds]) - _mean([rows[best][s] for s in seeds])
         out.append((condition, best, mean, per_seed))
     return out
 

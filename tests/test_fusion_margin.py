@@ -40,12 +40,18 @@ def test_the_best_single_row_is_chosen_per_condition_and_seeds_compare_to_their_
         ("fused", "fog", 0): 70.0, ("fused", "fog", 1): 60.0,
         ("lidar", "fog", 0): 10.0, ("lidar", "fog", 1): 5.0,
         ("radar", "fog", 0): 80.0, ("radar", "fog", 1): 82.0,
+        # a condition only the fused row has is left out; seed 2 of snow lacks a single row
+        ("fused", "rain", 0): 50.0,
+        ("fused", "snow", 0): 60.0, ("fused", "snow", 2): 99.0,
+        ("lidar", "snow", 0): 5.0, ("radar", "snow", 0): 70.0, ("radar", "snow", 2): 70.0,
     })
     assert fusion_margin.main([str(results), "--pair", "fused=lidar,radar"]) == 0
     out = capsys.readouterr().out
     # clear: lidar's mean 77.5 < radar's 81; seed 0's best is lidar (85), seed 1's radar (82)
     assert "| clear | radar | +4.00 | +5.00 | -2.00 |" in out
     assert "| fog | radar | -16.00 | -10.00 | -22.00 |" in out
+    assert "| rain |" not in out
+    assert "| snow | radar | -10.00 | -10.00 |  |" in out
     written = tmp_path / "margin.md"
     assert fusion_margin.main([str(results), "--pair", "fused=lidar,radar",
                                "--output", str(written)]) == 0
