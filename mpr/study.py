@@ -570,6 +570,7 @@ def run_study(
     from .evaluation.descriptor_memo import shared_descriptors
     from .study_report import render, write_csv
     from .tracking import resolve_uri
+    from .view_store import VIEWS_DIR
     from .views import shared_views
 
     output.mkdir(parents=True, exist_ok=True)
@@ -601,7 +602,7 @@ def run_study(
         serial = []  # every row was run by a worker
     # the recipes of one seed that read the same representations render each weather
     # query once; the rows of one training compute each descriptor once
-    with shared_views(), shared_descriptors():
+    with shared_views(folder=output / VIEWS_DIR), shared_descriptors():
         for n, (item, seed) in enumerate(serial, 1):
             key = run_key(item.label, seed)
             spec = specs[key]

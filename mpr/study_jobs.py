@@ -10,11 +10,14 @@ study does, and an interrupted parallel study continues with or without ``--jobs
 Every training and evaluation is seeded on its own, so a row's numbers do not depend on the
 part or the process that ran it: they equal a serial run's at the same thread count. Parts
 are started largest first (trained parts before untrained rows) so that the processes finish
-together. A worker keeps the weather views it rendered (``mpr.views.remembered_views``) for
-the parts it runs next, and the descriptors it computed (``mpr.evaluation.descriptor_memo``:
-the rows of a part, which share one training, compute each once); it leaves the terminal's
-process group: Ctrl-C reaches the main process, which passes it on once to every worker, so
-each training stops at its next step with its checkpoint saved.
+together. The weather views rendered are kept in ``<output>/views/`` (``mpr.view_store``):
+each sensor's image of a query under a weather model and seed is rendered once, by whichever
+process needs it first, and read by the others and by a resumed study. A worker also keeps
+its views in memory for the parts it runs next (``mpr.views.remembered_views``) and the
+descriptors it computed (``mpr.evaluation.descriptor_memo``: the rows of a part, which share
+one training, compute each once). A worker leaves the terminal's process group: Ctrl-C
+reaches the main process, which passes it on once to every worker, so each training stops at
+its next step with its checkpoint saved.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import Any
 
 from .errors import MprError
 from .spec import RunSpec
+from .view_store import VIEWS_DIR
 
 PARTS_DIR = "parts"
 
@@ -126,9 +130,9 @@ def _merge(state: Any, output: Path, part: Part) -> None:
 _WORKER: dict[str, Any] = {}
 
 
-def _start_worker(threads: int) -> None:
-    """A worker's set-up: its thread count, its own process group, one views memo and one
-    descriptors memo."""
+def _start_worker(threads: int, views: str) -> None:
+    """A worker's set-up: its thread count, its own process group, one views memo (on disk in
+    ``views``, shared with the other workers) and one descriptors memo."""
     os.environ["OMP_NUM_THREADS"] = str(threads)  # the training's loader processes too
     import torch
 
@@ -140,7 +144,7 @@ def _start_worker(threads: int) -> None:
     from .views import remembered_views
 
     memos = contextlib.ExitStack()  # in use for the worker's life
-    memos.enter_context(remembered_views())
+    memos.enter_context(remembered_views(folder=views))
     memos.enter_context(remembered_descriptors())
     _WORKER["memos"] = memos
 
@@ -236,7 +240,8 @@ def run_parts(
     log(f"running {len(todo)} parts of the study in {jobs} processes of {threads} "
         f"thread{'s' if threads > 1 else ''} each (folders in {output / PARTS_DIR})")
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_start_worker, initargs=(threads,))
+                               initializer=_start_worker,
+                               initargs=(threads, str(output / VIEWS_DIR)))
     futures: dict[Future[tuple[str, str]], Part] = {}
     finished = 0
     raise_on_sigterm()

@@ -20,6 +20,7 @@ import zlib
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -232,13 +233,40 @@ class ArrayMemo:
 
 
 class RenderedViews(ArrayMemo):
-    """A bounded memo of frames rendered under a view.
+    """A bounded memo of sensor images rendered under a view, in memory and, given a
+    ``folder``, on disk (:class:`mpr.view_store.ViewStore`) for other processes.
 
-    Evaluations that read the same prepared dataset with the same representations, views and
-    seed (a study's recipes with one seed) render each weather query once. The key holds the
-    view's key, the seed, the frame id and every rendered sensor's cache entry (dataset and
-    representation settings), so a hit is the image that would have been rendered.
+    Evaluations that read the same prepared dataset with the same views and seed (a study's
+    recipes with one seed) render each weather query once. A key is one sensor's: the view's
+    key, the seed, the sensor's cache entry (dataset and representation settings) and the
+    frame id. A dataset loads every sensor of a frame whichever the recipe reads, so a sensor's
+    image does not depend on the recipe's other sensors: a LiDAR-only, a radar-only and a
+    fusion recipe share their images, and a hit is the image that would have been rendered.
     """
+
+    def __init__(self, max_bytes: int, folder: str | Path | None = None) -> None:
+        super().__init__(max_bytes)
+        from .view_store import ViewStore
+
+        self.store = ViewStore(folder) if folder is not None else None
+
+    def image(self, key: tuple, shape: Sequence[int]) -> np.ndarray | None:
+        """The image of ``key`` (a group key, then the frame id) from memory, else disk."""
+        found = self.get(key)
+        if found is not None:
+            return found["image"]
+        if self.store is None:
+            return None
+        image = self.store.get(key[:-1], key[-1], shape)
+        if image is not None:
+            self.put(key, {"image": image}, keep=False)
+        return image
+
+    def put(self, key: tuple, value: dict[str, np.ndarray], keep: bool = True) -> None:
+        """Remember ``value`` (and, with ``keep`` and a store, write it to disk)."""
+        super().put(key, value)
+        if keep and self.store is not None:
+            self.store.put(key[:-1], key[-1], value["image"])
 
 
 _ACTIVE_MEMO: list[RenderedViews] = []
@@ -268,17 +296,20 @@ def shared_memo_block(stack: list[MemoT], make: Callable[[], MemoT]) -> Iterator
 
 
 @contextlib.contextmanager
-def remembered_views(max_bytes: int = 3 << 30) -> Iterator[RenderedViews]:
-    """Within the block, :class:`ViewImages` given a ``memo_key`` share rendered frames."""
-    with active_memo_block(_ACTIVE_MEMO, RenderedViews(max_bytes)) as memo:
+def remembered_views(max_bytes: int = 3 << 30,
+                     folder: str | Path | None = None) -> Iterator[RenderedViews]:
+    """Within the block, :class:`ViewImages` given a ``memo_key`` share rendered images (and
+    keep them in ``folder`` when given, for other processes and later blocks)."""
+    with active_memo_block(_ACTIVE_MEMO, RenderedViews(max_bytes, folder)) as memo:
         yield memo
 
 
 @contextlib.contextmanager
-def shared_views(max_bytes: int = 3 << 30) -> Iterator[RenderedViews]:
+def shared_views(max_bytes: int = 3 << 30,
+                 folder: str | Path | None = None) -> Iterator[RenderedViews]:
     """:func:`remembered_views` unless a memo is active already, which the block then uses
     (a study worker keeps one memo over all the parts it runs)."""
-    with shared_memo_block(_ACTIVE_MEMO, lambda: RenderedViews(max_bytes)) as memo:
+    with shared_memo_block(_ACTIVE_MEMO, lambda: RenderedViews(max_bytes, folder)) as memo:
         yield memo
 
 
@@ -298,12 +329,27 @@ class ViewImages:
         self.memo_key = memo_key
         self.renderer: Renderer = pipeline.renderer
 
-    def _memo(self) -> tuple[RenderedViews, tuple] | None:
+    def _memo(self) -> tuple[RenderedViews, dict[str, tuple]] | None:
+        """The memo in use and each sensor's group key (its key without the frame id)."""
         entry_path = getattr(self.pipeline, "entry_path", None)
         if not _ACTIVE_MEMO or self.memo_key is None or entry_path is None:
             return None
-        sensors = tuple((s, str(entry_path(s))) for s in sorted(self.renderer.representations))
-        return _ACTIVE_MEMO[-1], (self.memo_key, self.seed, sensors)
+        return _ACTIVE_MEMO[-1], {s: (self.memo_key, self.seed, str(entry_path(s)))
+                                  for s in self.renderer.representations}
+
+    def _remembered(self, memo: tuple[RenderedViews, dict[str, tuple]] | None,
+                    frame_id: str) -> dict[str, np.ndarray] | None:
+        """Every sensor's image of ``frame_id`` from the memo, or None if one is missing."""
+        if memo is None:
+            return None
+        found: dict[str, np.ndarray] = {}
+        for sensor, group in memo[1].items():
+            shape = self.renderer.representations[sensor].output_shape
+            image = memo[0].image((*group, frame_id), shape)
+            if image is None:
+                return None
+            found[sensor] = image
+        return found
 
     def images(self, ids: Sequence[str]) -> dict[str, np.ndarray]:
         """{sensor: float32 B x C x H x W} of the frames ``ids`` under the view."""
@@ -318,7 +364,7 @@ class ViewImages:
         reps = renderer.representations
         out = {s: np.empty((len(ids), *rep.output_shape), np.float32) for s, rep in reps.items()}
         memo = self._memo()
-        found = {k: memo[0].get((*memo[1], fid)) for k, fid in enumerate(ids)} if memo else {}
+        found = {k: self._remembered(memo, fid) for k, fid in enumerate(ids)}
         todo = [k for k in range(len(ids)) if found.get(k) is None]
         plain = (self.pipeline.images([ids[k] for k in todo])
                  if todo and len(raw) < len(reps) else None)
@@ -328,7 +374,8 @@ class ViewImages:
             frame = self.pipeline.load_frame(fid)
             rendered = renderer.render_view(frame, view, images, frame_rng(self.seed, fid))
             if memo:
-                memo[0].put((*memo[1], fid), {s: np.array(v) for s, v in rendered.items()})
+                for sensor, image in rendered.items():
+                    memo[0].put((*memo[1][sensor], fid), {"image": np.array(image)})
             found[k] = rendered
         for k, rendered in found.items():
             for sensor, image in rendered.items():

@@ -199,7 +199,7 @@ def test_remembered_views_render_each_weather_query_once_per_seed_and_entries() 
         first = ViewImages(Source(), view, seed=5, memo_key="drop").images(["a", "b"])
         loads.clear()
         again = ViewImages(Source(), view, seed=5, memo_key="drop").images(["b", "a", "c"])
-        assert loads == ["c"] and memo.hits == 2
+        assert loads == ["c"] and memo.hits == 4  # two sensors of two frames
         for s in ("polar", "grid"):
             np.testing.assert_array_equal(first[s], plain[s])
             np.testing.assert_array_equal(again[s][:2], plain[s][::-1])
@@ -213,6 +213,77 @@ def test_remembered_views_render_each_weather_query_once_per_seed_and_entries() 
     loads.clear()
     ViewImages(Source(), view, seed=5, memo_key="drop").images(["a"])
     assert loads == ["a"]
+
+
+class Recorded:
+    """A pipeline of ``frame`` whose recipe reads ``sensors``; records the frames it loads."""
+
+    def __init__(self, loads: list[str], sensors: tuple[str, ...] = ("polar", "grid")) -> None:
+        reps = {"polar": Polar(), "grid": Grid()}
+        self.renderer = Renderer({s: reps[s] for s in sensors}, {s: "lidar" for s in sensors})
+        self.loads = loads
+
+    def entry_path(self, sensor: str) -> str:
+        return f"cache/{sensor}"
+
+    def images(self, ids):
+        return {s: np.stack([self.renderer.render(s, frame(i)) for i in ids])
+                for s in self.renderer.representations}
+
+    def load_frame(self, fid: str) -> Frame:
+        self.loads.append(fid)
+        return frame(fid)
+
+
+def test_a_recipe_of_fewer_sensors_reads_the_images_another_recipe_rendered() -> None:
+    loads: list[str] = []
+    view = View(augmentations=(Drop(),))
+    with remembered_views():
+        both = ViewImages(Recorded(loads), view, seed=5, memo_key="drop").images(["a", "b"])
+        loads.clear()
+        alone = ViewImages(Recorded(loads, ("grid",)), view, seed=5,
+                           memo_key="drop").images(["a", "b"])
+        assert loads == [] and list(alone) == ["grid"]
+        np.testing.assert_array_equal(alone["grid"], both["grid"])
+
+
+def test_views_kept_on_disk_are_read_by_another_process_equal_to_rendering(tmp_path) -> None:
+    loads: list[str] = []
+    view = View(augmentations=(Drop(),))
+    plain = ViewImages(Recorded(loads), view, seed=5).images(["a", "b"])
+    with remembered_views(folder=tmp_path) as memo:  # one process
+        ViewImages(Recorded(loads), view, seed=5, memo_key="drop").images(["a", "b"])
+        assert memo.store is not None and memo.store.writes == 4
+    loads.clear()
+    with remembered_views(folder=tmp_path) as memo:  # another: nothing in memory
+        again = ViewImages(Recorded(loads), view, seed=5, memo_key="drop").images(["b", "a"])
+        assert loads == [] and memo.store is not None and memo.store.reads == 4
+    for s in ("polar", "grid"):
+        np.testing.assert_array_equal(again[s], plain[s][::-1])
+    # a damaged file counts as missing: that frame is rendered again, equal to the first time
+    group = next(p for p in tmp_path.iterdir() if p.is_dir())
+    next(group.glob("a-*.npy")).write_bytes(b"not an array")
+    loads.clear()
+    with remembered_views(folder=tmp_path):
+        third = ViewImages(Recorded(loads), view, seed=5, memo_key="drop").images(["a", "b"])
+    assert loads == ["a"]
+    for s in ("polar", "grid"):
+        np.testing.assert_array_equal(third[s], plain[s])
+
+
+def test_a_view_store_that_cannot_write_warns_once_and_renders(tmp_path, capsys) -> None:
+    blocker = tmp_path / "views"
+    blocker.write_text("a file where the folder should be")
+    loads: list[str] = []
+    view = View(augmentations=(Drop(),))
+    plain = ViewImages(Recorded(loads), view, seed=5).images(["a", "b"])
+    with remembered_views(folder=blocker) as memo:
+        got = ViewImages(Recorded(loads), view, seed=5, memo_key="drop").images(["a", "b"])
+        assert memo.store is not None and not memo.store.writable
+    err = capsys.readouterr().err
+    assert err.count("rendered views are no longer kept in") == 1 and str(blocker) in err
+    for s in ("polar", "grid"):
+        np.testing.assert_array_equal(got[s], plain[s])
 
 
 def test_remembered_views_stay_within_their_byte_budget() -> None:

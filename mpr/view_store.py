@@ -1,0 +1,104 @@
+"""Rendered views on disk: one sensor's image of one frame under one view, kept in a folder so
+that other processes (a study's workers, a resumed study) read it instead of rendering again.
+
+Layout under the folder::
+
+    <hash of the group key>/
+        key.json          the group key, for people (view key, seed, prepared entry)
+        <frame id>.npy    float32 C x H x W, the image that rendering would give
+
+A group is everything of a key but the frame id. Files are written through a temporary name
+and renamed into place, so a reader never sees half a file; one that does not load (or has
+the wrong shape) counts as missing and is rendered again. A write that fails (a full disk, a
+read-only folder) warns once and the store goes on in memory only: nothing is lost but time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import sys
+from collections.abc import Callable, Hashable, Sequence
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+
+from .safeio import remove_orphans, temporary_path
+
+FORMAT = "mpr-rendered-views 1"
+#: the store's folder in a study's output folder
+VIEWS_DIR = "views"
+
+
+def _group_name(group: Sequence[Hashable]) -> str:
+    return hashlib.sha1(repr((FORMAT, *group)).encode()).hexdigest()[:16]
+
+
+def _frame_name(frame_id: str) -> str:
+    """A file name for a frame id (ids hold '/'); distinct ids give distinct names."""
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in frame_id)
+    digest = hashlib.sha1(frame_id.encode()).hexdigest()[:8]
+    return f"{safe}-{digest}.npy"
+
+
+class ViewStore:
+    """Images by (group key, frame id) in ``folder`` (created when first written)."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self.writable = True
+        self.reads = 0
+        self.writes = 0
+        self._groups: dict[tuple, Path] = {}
+
+    def _group(self, group: tuple, create: bool) -> Path:
+        path = self._groups.get(group)
+        if path is None:
+            path = self.folder / _group_name(group)
+            self._groups[group] = path
+        if create and not (path / "key.json").exists():
+            path.mkdir(parents=True, exist_ok=True)
+            remove_orphans(path)
+            self._write(path / "key.json",
+                        lambda fh: fh.write(json.dumps([str(g) for g in group]).encode()))
+        return path
+
+    def get(self, group: tuple, frame_id: str, shape: Sequence[int]) -> np.ndarray | None:
+        """The stored image, or None when it is missing or not a float32 ``shape`` array."""
+        path = self._group(group, create=False) / _frame_name(frame_id)
+        try:
+            image = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, EOFError):
+            return None
+        if image.dtype != np.float32 or tuple(image.shape) != tuple(shape):
+            return None
+        self.reads += 1
+        return image
+
+    def put(self, group: tuple, frame_id: str, image: np.ndarray) -> None:
+        """Keep ``image``; a failing write stops further writes (with one warning)."""
+        if not self.writable:
+            return
+        try:
+            folder = self._group(group, create=True)
+            self._write(folder / _frame_name(frame_id),
+                        lambda fh: np.save(fh, np.ascontiguousarray(image, np.float32)))
+            self.writes += 1
+        except OSError as exc:
+            self.writable = False
+            print(f"warning: rendered views are no longer kept in {self.folder} ({exc}); "
+                  "they are rendered again where needed", file=sys.stderr, flush=True)
+
+    @staticmethod
+    def _write(path: Path, write: Callable[[BinaryIO], object]) -> None:
+        tmp = temporary_path(path)
+        try:
+            with open(tmp, "wb") as fh:
+                write(fh)
+            os.replace(tmp, path)
+        finally:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
