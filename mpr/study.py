@@ -414,6 +414,17 @@ def training_fingerprint(spec: RunSpec) -> str:
     return _digest(data)
 
 
+def row_complete(key: str, state: StudyState, digest: str, conditions: Sequence[str]) -> bool:
+    """Has ``state`` this row's training (for fingerprint ``digest``, its checkpoint still
+    there) and its evaluation under ``conditions``? Such a row is skipped."""
+    trained, evaluated = state.trainings.get(key), state.evaluations.get(key)
+    if not trained or not evaluated or trained.get("fingerprint") != digest:
+        return False
+    checkpoint = trained.get("checkpoint")
+    return evaluated.get("conditions") == list(conditions) and (
+        not checkpoint or Path(checkpoint).exists())
+
+
 def _twin_training(key: str, digests: Mapping[str, str], trains_as: Mapping[str, str],
                    state: StudyState) -> str | None:
     """Another row's finished training that this row's training would repeat, if any
@@ -610,6 +621,10 @@ def run_study(
             digest = digests[key]
             tags = {"mpr.study.suite": suite.name, "mpr.study.recipe": item.label,
                     "mpr.study.seed": str(seed)}
+            if row_complete(key, state, digest, condition_keys):
+                log(f"{step}: trained and evaluated before; skipping it")
+                result.skipped.append(key)
+                continue
             done = state.trainings.get(key)
             if done and done.get("fingerprint") != digest:
                 state.evaluations.pop(key, None)

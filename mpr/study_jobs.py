@@ -79,17 +79,6 @@ def study_parts(suite: Any, specs: Mapping[str, RunSpec],
     return parts
 
 
-def _row_done(key: str, state: Any, digest: str, conditions: Sequence[str]) -> bool:
-    """Has ``state`` this row's training (for this fingerprint, checkpoint still there) and
-    its evaluation under these conditions?"""
-    trained, evaluated = state.trainings.get(key), state.evaluations.get(key)
-    if not trained or not evaluated or trained.get("fingerprint") != digest:
-        return False
-    checkpoint = trained.get("checkpoint")
-    return evaluated.get("conditions") == list(conditions) and (
-        not checkpoint or Path(checkpoint).exists())
-
-
 def _part_state(output: Path, part: Part, state: Any) -> Path:
     """The part's folder, its state holding every entry the study's state has of its rows
     (entries only the part has are kept: a study killed before it could copy them)."""
@@ -130,9 +119,11 @@ def _merge(state: Any, output: Path, part: Part) -> None:
 _WORKER: dict[str, Any] = {}
 
 
-def _start_worker(threads: int, views: str) -> None:
-    """A worker's set-up: its thread count, its own process group, one views memo (on disk in
-    ``views``, shared with the other workers) and one descriptors memo."""
+def _start_worker(threads: int, views: str, pids: Any) -> None:
+    """A worker's set-up: its pid told through ``pids`` (a queue), its thread count, its own
+    process group, one views memo (on disk in ``views``, shared with the other workers) and
+    one descriptors memo."""
+    pids.put(os.getpid())
     os.environ["OMP_NUM_THREADS"] = str(threads)  # the training's loader processes too
     import torch
 
@@ -185,11 +176,20 @@ def _run_part(suite: Any, folder: Path, tag: str, quiet: bool) -> tuple[str, str
     return "done", ""
 
 
-def _pass_on(pool: ProcessPoolExecutor, signum: int) -> None:
-    """Send ``signum`` to every worker process."""
-    for pid in list(getattr(pool, "_processes", None) or {}):
-        with contextlib.suppress(OSError):
-            os.kill(pid, signum)
+class _Workers:
+    """The pids of a pool's workers, as each tells them when it starts."""
+
+    def __init__(self, context: Any) -> None:
+        self.queue = context.SimpleQueue()
+        self.pids: set[int] = set()
+
+    def pass_on(self, signum: int) -> None:
+        """Send ``signum`` to every worker started so far."""
+        while not self.queue.empty():
+            self.pids.add(int(self.queue.get()))
+        for pid in sorted(self.pids):
+            with contextlib.suppress(OSError):
+                os.kill(pid, signum)
 
 
 def _ensure_experiment(specs: Mapping[str, RunSpec]) -> None:
@@ -221,12 +221,12 @@ def run_parts(
     import multiprocessing
 
     from .signals import raise_on_sigterm, restore_sigterm, signal_number
-    from .study import RESULTS_FILE
+    from .study import RESULTS_FILE, row_complete
     from .study_report import write_csv
 
     order = list(specs)
     parts = study_parts(suite, specs, trains_as)
-    done = {k for k in order if _row_done(k, state, digests[k], conditions)}
+    done = {k for k in order if row_complete(k, state, digests[k], conditions)}
     todo = [p for p in parts if not all(k in done for k in p.keys)]
     skipped = [k for k in order if any(k in p.keys for p in parts if p not in todo)]
     if not todo:
@@ -239,9 +239,10 @@ def run_parts(
     jobs = min(jobs, len(todo))
     log(f"running {len(todo)} parts of the study in {jobs} processes of {threads} "
         f"thread{'s' if threads > 1 else ''} each (folders in {output / PARTS_DIR})")
-    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_start_worker,
-                               initargs=(threads, str(output / VIEWS_DIR)))
+    context = multiprocessing.get_context("spawn")
+    workers = _Workers(context)
+    pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=_start_worker,
+                               initargs=(threads, str(output / VIEWS_DIR), workers.queue))
     futures: dict[Future[tuple[str, str]], Part] = {}
     finished = 0
     raise_on_sigterm()
@@ -273,10 +274,10 @@ def run_parts(
                 log(f"part {part.name} done ({finished}/{len(todo)})")
     except BaseException as exc:
         if isinstance(exc, KeyboardInterrupt):
-            _pass_on(pool, signal_number(exc))
+            workers.pass_on(signal_number(exc))
         for future in futures:
             future.cancel()
-        _wait_out(pool, list(futures))
+        _wait_out(pool, list(futures), workers)
         for part in futures.values():
             _merge(state, output, part)
         state.save()
@@ -291,7 +292,8 @@ def run_parts(
     return trained, skipped
 
 
-def _wait_out(pool: ProcessPoolExecutor, futures: Sequence[Future[Any]]) -> None:
+def _wait_out(pool: ProcessPoolExecutor, futures: Sequence[Future[Any]],
+              workers: _Workers) -> None:
     """Wait for the running parts to end, then for the workers to stop; each further
     interrupt is passed on to them."""
     from .signals import signal_number
@@ -302,4 +304,4 @@ def _wait_out(pool: ProcessPoolExecutor, futures: Sequence[Future[Any]]) -> None
             pool.shutdown(wait=True, cancel_futures=True)
             return
         except KeyboardInterrupt as again:
-            _pass_on(pool, signal_number(again))
+            workers.pass_on(signal_number(again))

@@ -5,12 +5,15 @@ Layout under the folder::
 
     <hash of the group key>/
         key.json          the group key, for people (view key, seed, prepared entry)
-        <frame id>.npy    float32 C x H x W, the image that rendering would give
+        <frame id>.f32z   the image that rendering would give: float32 C x H x W (the
+                          representation's output shape), zlib-compressed (level 1)
 
 A group is everything of a key but the frame id. Files are written through a temporary name
 and renamed into place, so a reader never sees half a file; one that does not load (or has
-the wrong shape) counts as missing and is rendered again. A write that fails (a full disk, a
+the wrong size) counts as missing and is rendered again. A write that fails (a full disk, a
 read-only folder) warns once and the store goes on in memory only: nothing is lost but time.
+On the study town a LiDAR polar BEV compresses 15 to 70 times (most cells are empty), a radar
+one 1.45 times.
 """
 
 from __future__ import annotations
@@ -18,8 +21,10 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 import sys
+import zlib
 from collections.abc import Callable, Hashable, Sequence
 from pathlib import Path
 from typing import BinaryIO
@@ -28,7 +33,7 @@ import numpy as np
 
 from .safeio import remove_orphans, temporary_path
 
-FORMAT = "mpr-rendered-views 1"
+FORMAT = "mpr-rendered-views 2"
 #: the store's folder in a study's output folder
 VIEWS_DIR = "views"
 
@@ -41,7 +46,7 @@ def _frame_name(frame_id: str) -> str:
     """A file name for a frame id (ids hold '/'); distinct ids give distinct names."""
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in frame_id)
     digest = hashlib.sha1(frame_id.encode()).hexdigest()[:8]
-    return f"{safe}-{digest}.npy"
+    return f"{safe}-{digest}.f32z"
 
 
 class ViewStore:
@@ -67,16 +72,16 @@ class ViewStore:
         return path
 
     def get(self, group: tuple, frame_id: str, shape: Sequence[int]) -> np.ndarray | None:
-        """The stored image, or None when it is missing or not a float32 ``shape`` array."""
+        """The stored image, or None when it is missing or is not a float32 ``shape`` array."""
         path = self._group(group, create=False) / _frame_name(frame_id)
         try:
-            image = np.load(path, allow_pickle=False)
-        except (OSError, ValueError, EOFError):
+            data = zlib.decompress(path.read_bytes())
+        except (OSError, zlib.error):
             return None
-        if image.dtype != np.float32 or tuple(image.shape) != tuple(shape):
+        if len(data) != 4 * math.prod(shape):
             return None
         self.reads += 1
-        return image
+        return np.frombuffer(data, np.float32).reshape(tuple(shape)).copy()
 
     def put(self, group: tuple, frame_id: str, image: np.ndarray) -> None:
         """Keep ``image``; a failing write stops further writes (with one warning)."""
@@ -84,8 +89,8 @@ class ViewStore:
             return
         try:
             folder = self._group(group, create=True)
-            self._write(folder / _frame_name(frame_id),
-                        lambda fh: np.save(fh, np.ascontiguousarray(image, np.float32)))
+            data = zlib.compress(np.ascontiguousarray(image, np.float32).tobytes(), 1)
+            self._write(folder / _frame_name(frame_id), lambda fh: fh.write(data))
             self.writes += 1
         except OSError as exc:
             self.writable = False

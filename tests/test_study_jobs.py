@@ -179,3 +179,26 @@ def test_a_part_reports_an_interrupt_or_an_error_as_a_value(
 
     back = pickle.loads(pickle.dumps(TrainingInterrupted(2, "last.pt")))
     assert (back.signum, back.checkpoint) == (2, "last.pt")
+
+
+def test_an_interrupt_is_passed_on_to_every_worker_the_pool_started(tmp_path: Path) -> None:
+    import multiprocessing
+    import signal
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    from mpr.study_jobs import _start_worker, _Workers
+
+    context = multiprocessing.get_context("spawn")
+    workers = _Workers(context)
+    with ProcessPoolExecutor(1, mp_context=context, initializer=_start_worker,
+                             initargs=(1, str(tmp_path / "views"), workers.queue)) as pool:
+        running = pool.submit(time.sleep, 60)
+        deadline = time.monotonic() + 60
+        while workers.queue.empty() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        workers.pass_on(signal.SIGTERM)
+        assert len(workers.pids) == 1
+        with pytest.raises(BrokenProcessPool):
+            running.result(timeout=30)

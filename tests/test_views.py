@@ -262,7 +262,7 @@ def test_views_kept_on_disk_are_read_by_another_process_equal_to_rendering(tmp_p
         np.testing.assert_array_equal(again[s], plain[s][::-1])
     # a damaged file counts as missing: that frame is rendered again, equal to the first time
     group = next(p for p in tmp_path.iterdir() if p.is_dir())
-    next(group.glob("a-*.npy")).write_bytes(b"not an array")
+    next(group.glob("a-*.f32z")).write_bytes(b"not an image")
     loads.clear()
     with remembered_views(folder=tmp_path):
         third = ViewImages(Recorded(loads), view, seed=5, memo_key="drop").images(["a", "b"])
