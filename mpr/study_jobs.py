@@ -122,8 +122,11 @@ _WORKER: dict[str, Any] = {}
 def _start_worker(threads: int, views: str, pids: Any) -> None:
     """A worker's set-up: its pid told through ``pids`` (a queue), its thread count, its own
     process group, one views memo (on disk in ``views``, shared with the other workers) and
-    one descriptors memo."""
+    one descriptors memo; SIGINT stops the part it runs and is ignored between parts."""
+    import signal
+
     pids.put(os.getpid())
+    signal.signal(signal.SIGINT, _on_sigint)
     os.environ["OMP_NUM_THREADS"] = str(threads)  # the training's loader processes too
     import torch
 
@@ -138,6 +141,15 @@ def _start_worker(threads: int, views: str, pids: Any) -> None:
     memos.enter_context(remembered_views(folder=views))
     memos.enter_context(remembered_descriptors())
     _WORKER["memos"] = memos
+
+
+def _on_sigint(signum: int, frame: Any) -> None:
+    """A worker's SIGINT (passed on by the main process): the running part stops as after
+    Ctrl-C (a training has its own handler: it stops at its next step); a worker between
+    parts ignores it, as dying would break the pool under the parts still running. SIGTERM
+    keeps its default: the pool stops its workers with it."""
+    if _WORKER.get("busy"):
+        raise PartInterrupted(signum)
 
 
 def _say(tag: str, message: str) -> None:
@@ -164,6 +176,7 @@ def _run_part(suite: Any, folder: Path, tag: str, quiet: bool) -> tuple[str, str
     from .signals import signal_number
     from .study import run_study
 
+    _WORKER["busy"] = True
     try:
         run_study(suite, folder, registries=get_registries(), quiet=quiet,
                   log=functools.partial(_say, tag), render_tables=False)
@@ -173,6 +186,8 @@ def _run_part(suite: Any, folder: Path, tag: str, quiet: bool) -> tuple[str, str
         return "error", str(exc)
     except Exception:
         return "error", traceback.format_exc()
+    finally:
+        _WORKER["busy"] = False
     return "done", ""
 
 
@@ -183,13 +198,16 @@ class _Workers:
         self.queue = context.SimpleQueue()
         self.pids: set[int] = set()
 
-    def pass_on(self, signum: int) -> None:
-        """Send ``signum`` to every worker started so far."""
+    def interrupt(self) -> None:
+        """Send SIGINT to every worker started so far (whatever stopped the main process:
+        a worker stops its part on SIGINT and ignores it between parts)."""
+        import signal
+
         while not self.queue.empty():
             self.pids.add(int(self.queue.get()))
         for pid in sorted(self.pids):
             with contextlib.suppress(OSError):
-                os.kill(pid, signum)
+                os.kill(pid, signal.SIGINT)
 
 
 def _ensure_experiment(specs: Mapping[str, RunSpec]) -> None:
@@ -220,7 +238,7 @@ def run_parts(
     study is interrupted."""
     import multiprocessing
 
-    from .signals import raise_on_sigterm, restore_sigterm, signal_number
+    from .signals import raise_on_sigterm, restore_sigterm
     from .study import RESULTS_FILE, row_complete
     from .study_report import write_csv
 
@@ -274,7 +292,7 @@ def run_parts(
                 log(f"part {part.name} done ({finished}/{len(todo)})")
     except BaseException as exc:
         if isinstance(exc, KeyboardInterrupt):
-            workers.pass_on(signal_number(exc))
+            workers.interrupt()
         for future in futures:
             future.cancel()
         _wait_out(pool, list(futures), workers)
@@ -296,12 +314,10 @@ def _wait_out(pool: ProcessPoolExecutor, futures: Sequence[Future[Any]],
               workers: _Workers) -> None:
     """Wait for the running parts to end, then for the workers to stop; each further
     interrupt is passed on to them."""
-    from .signals import signal_number
-
     while True:
         try:
             wait(futures)
             pool.shutdown(wait=True, cancel_futures=True)
             return
-        except KeyboardInterrupt as again:
-            workers.pass_on(signal_number(again))
+        except KeyboardInterrupt:
+            workers.interrupt()

@@ -181,24 +181,43 @@ def test_a_part_reports_an_interrupt_or_an_error_as_a_value(
     assert (back.signum, back.checkpoint) == (2, "last.pt")
 
 
-def test_an_interrupt_is_passed_on_to_every_worker_the_pool_started(tmp_path: Path) -> None:
+def test_an_idle_worker_ignores_the_interrupt_a_running_part_stops_on(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import multiprocessing
-    import signal
+    import os
     import time
     from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
 
-    from mpr.study_jobs import _start_worker, _Workers
+    import mpr.study
+    from mpr.study_jobs import (
+        _WORKER,
+        PartInterrupted,
+        _on_sigint,
+        _run_part,
+        _start_worker,
+        _Workers,
+    )
 
     context = multiprocessing.get_context("spawn")
     workers = _Workers(context)
     with ProcessPoolExecutor(1, mp_context=context, initializer=_start_worker,
                              initargs=(1, str(tmp_path / "views"), workers.queue)) as pool:
-        running = pool.submit(time.sleep, 60)
-        deadline = time.monotonic() + 60
-        while workers.queue.empty() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        workers.pass_on(signal.SIGTERM)
-        assert len(workers.pids) == 1
-        with pytest.raises(BrokenProcessPool):
-            running.result(timeout=30)
+        first = pool.submit(os.getpid).result(timeout=120)
+        workers.interrupt()  # between parts: ignored (dying would break the pool)
+        time.sleep(1.0)
+        assert workers.pids == {first}
+        assert pool.submit(os.getpid).result(timeout=60) == first
+    # while a part runs, the interrupt stops it and the part says so
+    seen: list[bool] = []
+
+    def running(*args: Any, **kw: Any) -> None:
+        seen.append(bool(_WORKER.get("busy")))
+        _on_sigint(2, None)
+
+    monkeypatch.setattr(mpr.study, "run_study", running)
+    assert _run_part(None, tmp_path, "(part 1/1)", True) == ("interrupted", "2")
+    assert seen == [True] and not _WORKER.get("busy")
+    _on_sigint(2, None)  # idle again: nothing happens
+    with pytest.raises(PartInterrupted):
+        monkeypatch.setitem(_WORKER, "busy", True)
+        _on_sigint(2, None)
