@@ -36,6 +36,12 @@ results: $(STAMP)
 	  --pair lrfusionpr=lidar_only,radar_only \
 	  --pair lrfusionpr_db_turns=lidar_only_db_turns,radar_only_db_turns \
 	  --output docs/results/study/fusion_margin.md
+	# the study suite on the town of simworld seed 1 (docs/results/study/town1/README.md)
+	$(BIN)/mpr study study --render-only --quiet --output docs/results/study/town1
+	$(BIN)/python scripts/fusion_margin.py docs/results/study/town1/results.csv \
+	  --pair lrfusionpr=lidar_only,radar_only \
+	  --pair lrfusionpr_db_turns=lidar_only_db_turns,radar_only_db_turns \
+	  --output docs/results/study/town1/fusion_margin.md
 	$(BIN)/python scripts/embed_results.py README.md
 
 clean:
