@@ -342,12 +342,15 @@ def atomic_write(
     write: Callable[[Any], None],
     *,
     needed: Callable[[], int | None] | None = None,
+    durable: bool = True,
 ) -> Path:
     """Write ``path`` through ``write(fh)`` atomically (permissions from the umask: 0644).
 
     On any failure the temporary file is removed and ``path`` keeps its previous content; an
     ``OSError`` (also one hidden behind another exception by ``write``) is raised naming
-    ``path``, a full disk as :class:`DiskFull` with ``needed()`` bytes when known."""
+    ``path``, a full disk as :class:`DiskFull` with ``needed()`` bytes when known. With
+    ``durable`` the file and its folder are fsync'ed; without it (a cache that can be made
+    again) readers still never see half a file, but a power cut may lose it."""
     path = Path(path)
     tmp = temporary_path(path)
     recorder: _RecordingWriter | None = None
@@ -358,7 +361,8 @@ def atomic_write(
                 recorder = _RecordingWriter(fh)
                 write(recorder)
                 fh.flush()
-                os.fsync(fh.fileno())
+                if durable:
+                    os.fsync(fh.fileno())
             os.replace(tmp, path)
         except BaseException as exc:
             tmp.unlink(missing_ok=True)
@@ -372,7 +376,8 @@ def atomic_write(
             raise named from exc
     finally:
         tmp.unlink(missing_ok=True)
-    fsync_dir(path.parent)
+    if durable:
+        fsync_dir(path.parent)
     return path
 
 

@@ -667,11 +667,6 @@ def run_study(
             elif not done.get("reused_from"):
                 log(f"{step}: trained before ({done['checkpoint']}); skipping training"
                     if done.get("checkpoint") else f"{step}: not trainable; evaluating it as built")
-            evaluated = state.evaluations.get(key)
-            if evaluated and evaluated.get("conditions") == condition_keys:
-                log(f"{step}: evaluated before; skipping evaluation")
-                result.skipped.append(key)
-                continue
             start = time.monotonic()
             log(f"{step}: evaluating under {len(condition_keys)} conditions "
                    f"({', '.join(condition_keys)})")

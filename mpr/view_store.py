@@ -18,20 +18,17 @@ one 1.45 times.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import math
-import os
 import sys
 import zlib
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Hashable, Sequence
 from pathlib import Path
-from typing import BinaryIO
 
 import numpy as np
 
-from .safeio import remove_orphans, temporary_path
+from .safeio import atomic_write, remove_orphans
 
 FORMAT = "mpr-rendered-views 2"
 #: the store's folder in a study's output folder
@@ -57,18 +54,16 @@ class ViewStore:
         self.writable = True
         self.reads = 0
         self.writes = 0
-        self._groups: dict[tuple, Path] = {}
+        self._written: set[tuple] = set()  # groups whose folder and key.json this wrote
 
     def _group(self, group: tuple, create: bool) -> Path:
-        path = self._groups.get(group)
-        if path is None:
-            path = self.folder / _group_name(group)
-            self._groups[group] = path
-        if create and not (path / "key.json").exists():
+        path = self.folder / _group_name(group)
+        if create and group not in self._written:
             path.mkdir(parents=True, exist_ok=True)
             remove_orphans(path)
-            self._write(path / "key.json",
-                        lambda fh: fh.write(json.dumps([str(g) for g in group]).encode()))
+            text = json.dumps([str(g) for g in group]).encode()
+            atomic_write(path / "key.json", lambda fh: fh.write(text), durable=False)
+            self._written.add(group)
         return path
 
     def get(self, group: tuple, frame_id: str, shape: Sequence[int]) -> np.ndarray | None:
@@ -90,20 +85,10 @@ class ViewStore:
         try:
             folder = self._group(group, create=True)
             data = zlib.compress(np.ascontiguousarray(image, np.float32).tobytes(), 1)
-            self._write(folder / _frame_name(frame_id), lambda fh: fh.write(data))
+            atomic_write(folder / _frame_name(frame_id), lambda fh: fh.write(data),
+                         durable=False)
             self.writes += 1
         except OSError as exc:
             self.writable = False
             print(f"warning: rendered views are no longer kept in {self.folder} ({exc}); "
                   "they are rendered again where needed", file=sys.stderr, flush=True)
-
-    @staticmethod
-    def _write(path: Path, write: Callable[[BinaryIO], object]) -> None:
-        tmp = temporary_path(path)
-        try:
-            with open(tmp, "wb") as fh:
-                write(fh)
-            os.replace(tmp, path)
-        finally:
-            with contextlib.suppress(OSError):
-                tmp.unlink()
