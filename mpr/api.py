@@ -25,6 +25,7 @@ from __future__ import annotations
 import re
 import shutil
 import tempfile
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -124,6 +125,12 @@ class PlaceModel:
         )
         self._runner: Any = None
         self._dims: dict[str, int] | None = None
+        gated = [b for b, branch in spec.branches.items() if branch.gate is not None]
+        if gated:
+            warnings.warn(
+                f"recipe {spec.name}: the query gate of branch(es) {', '.join(gated)} is applied "
+                "by `mpr eval` and `mpr study` only; this model describes every frame with the "
+                "branch weights alone (as an ungated query)", stacklevel=2)
 
     # ---- what the model reads and gives ---------------------------------------------------
 

@@ -114,6 +114,21 @@ class SensorSpec:
 
 
 @dataclass(frozen=True)
+class GateSpec:
+    """A query-side gate on a branch's retrieval weight (``branches.<name>.gate``): a query
+    whose ``sensor`` image has a range profile unlike the database's (its cosine to the
+    database's mean profile below the database frames' own ``percentile``) is searched with
+    the branch's weight times ``low`` (``mpr.evaluation.query_gate``)."""
+
+    sensor: str
+    low: float = 0.5
+    percentile: float = 1.0
+
+    def to_mapping(self) -> dict[str, Any]:
+        return {"sensor": self.sensor, "low": self.low, "percentile": self.percentile}
+
+
+@dataclass(frozen=True)
 class BranchSpec:
     """One branch: its input sensors, a fuser when it has several, and its aggregator."""
 
@@ -122,6 +137,8 @@ class BranchSpec:
     fuser: Component | None = None
     #: the factor on this branch's (unit-length) descriptor inside the final descriptor
     weight: float = 1.0
+    #: lowers ``weight`` for queries whose sensor looks degraded (retrieval only)
+    gate: GateSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -287,6 +304,8 @@ class RunSpec:
                 **({"fuser": b.fuser.to_mapping()} if b.fuser is not None else {}),
                 "aggregator": b.aggregator.to_mapping(),
                 **({"weight": b.weight} if full or b.weight != 1.0 else {}),
+                **({"gate": b.gate.to_mapping() if b.gate is not None else None}
+                   if full or b.gate is not None else {}),
             }
             for name, b in self.branches.items()
         }

@@ -376,6 +376,7 @@ def _digest(data: Any) -> str:
 #: leaves them out at the default, so the finished runs of those studies still match.
 LATE_DEFAULTS: dict[tuple[str, ...], Any] = {
     ("branches", "*", "weight"): 1.0,
+    ("branches", "*", "gate"): None,
     ("eval", "database_rotations"): [],
     ("init",): "global",
 }
@@ -402,7 +403,7 @@ def fingerprint(spec: RunSpec) -> str:
 
 def training_fingerprint(spec: RunSpec) -> str:
     """A hash of what training reads: the resolved recipe without its name, tracking, test
-    splits, branch weights (``mpr.model.retrieval_weights``) and evaluation settings other than
+    splits, branch weights and gates (retrieval settings) and evaluation settings other than
     the inference batch (mining uses it). Rows with equal ones share one training."""
     data = _drop_late_defaults(spec.to_mapping(full=True))
     for key in ("name", "tracking"):
@@ -411,6 +412,7 @@ def training_fingerprint(spec: RunSpec) -> str:
     data.get("data", {}).pop("test", None)
     for branch in data.get("branches", {}).values():
         branch.pop("weight", None)
+        branch.pop("gate", None)
     return _digest(data)
 
 

@@ -39,6 +39,7 @@ from .spec import (
     BranchSpec,
     Component,
     DataSpec,
+    GateSpec,
     LossSpec,
     RunSettings,
     RunSpec,
@@ -63,7 +64,8 @@ TOP_LEVEL = {
 }
 CHOICES = {"device": ("auto", "cpu", "cuda"), "precision": RUN_PRECISIONS, "init": INITS}
 SENSOR_KEYS = ("source", "representation", "encoder")
-BRANCH_KEYS = ("inputs", "fuser", "aggregator", "weight")
+BRANCH_KEYS = ("inputs", "fuser", "aggregator", "weight", "gate")
+GATE_KEYS = ("sensor", "low", "percentile")
 #: Constructor arguments the core supplies itself (never required from a recipe).
 INJECTED = {"in_channels", "input_shape", "in_shapes", "in_shape"}
 #: Keys of a component config the core consumes before building it.
@@ -456,10 +458,42 @@ class SpecBuilder:
                 aggregator = self.check_component(f"{path}.aggregator", branch["aggregator"],
                                                   self.reg.aggregators)
             weight = self.check_branch_weight(path, branch.get("weight", 1.0))
+            gate = self.check_gate(f"{path}.gate", branch.get("gate"), inputs)
             if aggregator is not None and len(self.problems) == before:
                 out[str(name)] = BranchSpec(tuple(str(s) for s in inputs), aggregator, fuser,
-                                            weight)
+                                            weight, gate)
         return out
+
+    def check_gate(self, path: str, value: Any, inputs: list[Any]) -> GateSpec | None:
+        """``branches.<name>.gate``: {sensor: one of the branch's inputs, low: a factor in
+        [0, 1], percentile: in (0, 50]}; None (or no key) for no gate."""
+        if value is None:
+            return None
+        if not isinstance(value, dict):
+            self.add(path, "must be a mapping {sensor: SENSOR, low: FACTOR, percentile: P}, "
+                     f"not {value!r}")
+            return None
+        for key in value:
+            if key not in GATE_KEYS:
+                self.add(f"{path}.{key}", f"unknown key; valid: {', '.join(GATE_KEYS)}",
+                         closest(str(key), list(GATE_KEYS)))
+        sensor = value.get("sensor")
+        if sensor not in inputs:
+            self.add(f"{path}.sensor", f"must be one of the branch's inputs "
+                     f"({', '.join(map(str, inputs)) or 'none'}), not {sensor!r}",
+                     closest(str(sensor), [str(i) for i in inputs]))
+        low = value.get("low", GateSpec.low)
+        if isinstance(low, bool) or not isinstance(low, int | float) or not 0 <= low <= 1:
+            self.add(f"{path}.low", f"must be a factor from 0 to 1 on the branch's weight "
+                     f"(0 leaves the branch out of a gated query), not {low!r}")
+        pct = value.get("percentile", GateSpec.percentile)
+        if isinstance(pct, bool) or not isinstance(pct, int | float) or not 0 < pct <= 50:
+            self.add(f"{path}.percentile", f"must be a number above 0 and at most 50 (the "
+                     f"share of database frames, in percent, that would count as degraded), "
+                     f"not {pct!r}")
+        if any(p.path.startswith(path) for p in self.problems):
+            return None
+        return GateSpec(str(sensor), float(low), float(pct))
 
     def check_branch_weight(self, path: str, value: Any) -> float:
         """A branch's factor in the final descriptor: a finite number above 0."""

@@ -12,9 +12,11 @@ once; the final descriptor is then rebuilt for every weight (the branch's unit d
 times the weight, the other parts with their recipe weights) and searched with the recipe's
 retriever. A row is what ``mpr eval --set branches.<name>.weight=W`` reports for the
 checkpoint (training ignores branch weights, so no training is needed to change one); weight
-0 leaves the other parts alone. Where the recipe sets ``eval.database_rotations``, the turned
-database copies are described and searched as ``mpr eval`` does (each database frame counts
-at its nearest copy). It prints a Markdown table; ``--json`` also writes the numbers.
+0 leaves the other parts alone. A recipe's query gates (``branches.<name>.gate``) are not
+applied: every row is an ungated search, and a note says so. Where the recipe sets
+``eval.database_rotations``, the turned database copies are described and searched as
+``mpr eval`` does (each database frame counts at its nearest copy). It prints a Markdown
+table; ``--json`` also writes the numbers.
 """
 
 from __future__ import annotations
@@ -69,6 +71,10 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
     if args.split not in spec.data.test:
         raise SystemExit(f"--split {args.split!r} is not in data.test; valid: "
                          f"{', '.join(spec.data.test)}")
+    gated = [b for b, branch in spec.branches.items() if branch.gate is not None]
+    if gated:
+        print(f"note: the query gate of {', '.join(gated)} is not applied here: every row is an "
+              "ungated search (mpr eval applies it)", file=sys.stderr)
     pipeline = DataPipeline(spec, spec.data.test[args.split].to_mapping())
     db_ids = [f.id for f in pipeline.split.database]
     q_ids = [f.id for f in pipeline.split.test_query]

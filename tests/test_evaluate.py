@@ -103,18 +103,39 @@ class EvalProject(nn.Module):
         return self.fc(x.flatten(1))
 
 
-class EvalDropout(Augmentation):
+class EvalPointFilter(Augmentation):
+    """Keeps the points ``keep`` marks, in every sensor."""
+
+    sensors: list[str] | None = None
+
+    def keep(self, points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        raise NotImplementedError
+
+    def __call__(self, frame: Frame, rng: np.random.Generator) -> Frame:
+        out = {}
+        for name, data in frame.sensors.items():
+            out[name] = PointCloud(data.points[self.keep(data.points, rng)], data.fields)
+        return frame.with_sensors(**out)
+
+
+class EvalDropout(EvalPointFilter):
     """Drops a random fraction of the points."""
 
     def __init__(self, fraction: float = 0.5, sensors: list[str] | None = None) -> None:
         self.fraction, self.sensors = fraction, sensors
 
-    def __call__(self, frame: Frame, rng: np.random.Generator) -> Frame:
-        out = {}
-        for name, data in frame.sensors.items():
-            keep = rng.random(len(data)) >= self.fraction
-            out[name] = PointCloud(data.points[keep], data.fields)
-        return frame.with_sensors(**out)
+    def keep(self, points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return rng.random(len(points)) >= self.fraction
+
+
+class EvalRangeCut(EvalPointFilter):
+    """Keeps the points nearer than ``max_range`` (a fog-like loss of the far returns)."""
+
+    def __init__(self, max_range: float = 15.0, sensors: list[str] | None = None) -> None:
+        self.max_range, self.sensors = max_range, sensors
+
+    def keep(self, points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return np.hypot(points[:, 0], points[:, 1]) < self.max_range
 
 
 class EvalWorld(Dataset):
@@ -164,6 +185,7 @@ def toys() -> None:
         ("encoders", "evaltest_identity", EvalIdentity),
         ("aggregators", "evaltest_project", EvalProject),
         ("augmentations", "evaltest_dropout", EvalDropout),
+        ("augmentations", "evaltest_rangecut", EvalRangeCut),
         ("datasets", "evaltest_world", EvalWorld),
     ]:
         if name not in reg.kind(kind):
@@ -485,3 +507,45 @@ def test_branch_weight_sweep_searches_the_turned_database_copies(
                      checkpoint=ckpt, weather=[weather], splits=["A"], track=False,
                      output_dir=tmp_path / "plain").metrics()
     assert plain[key] != turned[key]  # the turns matter here, so the test can tell
+
+
+def two_part_recipe(world: Path, tmp_path: Path) -> dict:
+    recipe = make_recipe(world, tmp_path)
+    recipe["branches"]["aux"] = {"inputs": ["lidar"],
+                                 "aggregator": {"name": "evaltest_project", "dim": 24}}
+    recipe["descriptor"] = ["main", "aux"]
+    return recipe
+
+
+def test_a_gate_leaves_the_part_out_of_queries_whose_range_profile_is_unlike_the_map(
+    world: Path, tmp_path: Path
+) -> None:
+    recipe = two_part_recipe(world, tmp_path)
+    ckpt = checkpoint_for(recipe, tmp_path / "two.pt")
+    gated = {**recipe, "branches": {**recipe["branches"], "main": {
+        **recipe["branches"]["main"], "gate": {"sensor": "lidar", "low": 0, "percentile": 1}}}}
+    weather = "evaltest_rangecut:max_range=12"
+    key = "eval.A.evaltest_rangecut_max_range_12.ar1"
+    runs = {name: evaluate(spec(rec), checkpoint=ckpt, weather=[weather], splits=["A"],
+                           track=False, output_dir=tmp_path / name)
+            for name, rec in (("gated", gated), ("plain", recipe),
+                              ("aux", {**recipe, "descriptor": ["aux"]}))}
+    metrics = {name: report.metrics() for name, report in runs.items()}
+    # every cut query is gated: with low 0 it is searched on the aux part alone
+    assert any("evaltest_rangecut" in n and "100.0% of the queries gated (main weight x 0)" in n
+               for n in runs["gated"].notes)
+    assert metrics["gated"][key] == pytest.approx(metrics["aux"][key])
+    assert metrics["plain"][key] != pytest.approx(metrics["aux"][key])  # the gate mattered
+    # clear queries look like the map but the one far from it (no points at all: 1 of 11),
+    # which has no database frame near it either: AR@1 is the ungated model's
+    assert "A queries: 9.1% of the queries gated (main weight x 0)" in runs["gated"].notes
+    assert metrics["gated"]["eval.A.ar1"] == pytest.approx(metrics["plain"]["eval.A.ar1"])
+
+
+def test_a_gate_needs_a_polar_sensor_of_a_descriptor_part(world: Path, tmp_path: Path) -> None:
+    recipe = make_recipe(world, tmp_path, rep="evaltest_cartesian")
+    recipe["branches"]["main"]["gate"] = {"sensor": "lidar"}
+    ckpt = checkpoint_for(recipe, tmp_path / "cart.pt")
+    with pytest.raises(RecipeError, match=r"branches\.main\.gate\.sensor.*polar"):
+        evaluate(spec(recipe), checkpoint=ckpt, splits=["A"], track=False,
+                 output_dir=tmp_path / "cart")

@@ -351,15 +351,15 @@ def test_settings_added_later_leave_fingerprints_alone_at_their_defaults() -> No
     spec = load_spec("quickstart/fusion", [], get_registries())
     full = spec.to_mapping(full=True)
     assert full["eval"]["database_rotations"] == [] and full["branches"]["radar"]["weight"] == 1
-    assert full["init"] == "global"
-    # the digest such a recipe had before the three settings existed
+    assert full["init"] == "global" and full["branches"]["fusion"]["gate"] is None
+    # the digest such a recipe had before the four settings existed
     del full["eval"]["database_rotations"], full["init"]
     for branch in full["branches"].values():
-        del branch["weight"]
+        del branch["weight"], branch["gate"]
     before = hashlib.sha256(json.dumps(full, sort_keys=True, default=str).encode())
     assert fingerprint(spec) == before.hexdigest()[:16]
     for change in ("branches.fusion.weight=0.5", "eval.database_rotations=[5.0]",
-                   "init=per_module"):
+                   "init=per_module", "branches.fusion.gate={sensor: lidar}"):
         changed = load_spec("quickstart/fusion", [change], get_registries())
         assert fingerprint(changed) != fingerprint(spec), change
 

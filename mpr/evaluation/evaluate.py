@@ -11,6 +11,8 @@ are written by ``outputs``. See ``docs/evaluation.md`` for the protocol and the 
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -23,11 +25,12 @@ from ..errors import MprError, RecipeError
 from ..registry import Registries
 from ..retrievers import build_retriever, chosen_retriever
 from ..spec import Component, RunSpec
-from ..views import ViewImages
+from ..views import ViewImages, shared_views
 from .descriptor_memo import Network, active_memo, memo_descriptors, network_of
 from .loading import load_model
 from .metrics import evaluate_matches, percent_n
 from .outputs import OutputFolder, save_outputs, write_results
+from .query_gate import apply_gates, fit_gates, sensor_profiles
 from .results import EvalReport, VariantResult
 from .retrieval import merge_copies
 from .variants import (
@@ -179,7 +182,9 @@ def evaluate(
             retriever=chosen_retriever(settings),
         )
         db_ids: dict[str, list[str]] = {}
-        with folder.open():
+        gated = any(b.gate is not None for b in spec.branches.values())
+        # a gate reads the queries' images again: keep rendered views for it
+        with folder.open(), shared_views() if gated else contextlib.nullcontext():
             for label, config in tests.items():
                 pipeline = pipelines.pop(label, None)
                 if pipeline is None:
@@ -285,6 +290,7 @@ def _evaluate_split(
         return gather(compute)
 
     retriever = build_retriever(spec.registries, chosen_retriever(settings))
+    gates, columns = fit_gates(spec, pipeline, model, db_ids, device)
     turns, turn_notes = database_turns(settings, pipeline.renderer)
     report.notes.extend(n for n in turn_notes if n not in report.notes)
     copies = 1 + len(turns)
@@ -301,6 +307,13 @@ def _evaluate_split(
                                 memo_key=variant_memo_key(variant))
             what = "queries" if variant.clear else f"queries {variant.label}"
             q_desc = descriptors(source, q_ids, what + suffix, prec)
+            if gates:
+                shares = apply_gates(q_desc, gates, columns,
+                                     functools.partial(sensor_profiles, source, ids=q_ids))
+                report.notes.extend(
+                    f"{label} {what}{suffix}: {share:.1%} of the queries gated "
+                    f"({g.branch} weight x {g.spec.low:g})"
+                    for g, share in zip(gates, shares.values(), strict=True) if share > 0)
             found = retriever.search(db_desc, q_desc, k * copies)
             if copies > 1:
                 found = merge_copies(found, len(db_ids), k)
