@@ -14,14 +14,17 @@ recipes:
   - {recipe: study/cross_attention, label: cross_attention, row: + polar cross-attention}
   - {recipe: study/distillation, label: distillation, row: + distillation branch}
   - {recipe: study/lrfusionpr, label: lrfusionpr, row: + structure-aware loss (LRFusionPR)}
-  # the same trainings as the two rows above (branch weights are not trained with), searched
-  # with both halves at weight 1 (the paper's descriptor) and with the fusion half x 0.5
+  # the same trainings as the two rows above (branch weights and gates are not trained
+  # with), searched with both halves at weight 1 (the paper's descriptor), and with the fusion
+  # half x 0.5 and x 0.25 for every query (the two ends of LRFusionPR's query gate)
   - {recipe: study/distillation_equal, label: distillation_equal,
      row: + distillation branch with the halves equal}
   - {recipe: study/lrfusionpr_equal, label: lrfusionpr_equal,
      row: LRFusionPR with the halves equal (the paper's descriptor)}
   - {recipe: study/lrfusionpr_weighted, label: lrfusionpr_weighted,
      row: LRFusionPR with the fusion half x 0.5}
+  - {recipe: study/lrfusionpr_fixed, label: lrfusionpr_fixed,
+     row: LRFusionPR with the fusion half x 0.25}
   # the same trainings again, the database also described at three sub-stride turns
   - {recipe: study/lidar_only_db_turns, label: lidar_only_db_turns,
      row: LiDAR only + database turns}

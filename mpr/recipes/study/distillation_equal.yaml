@@ -6,3 +6,4 @@ name: study-distillation-equal
 branches:
   fusion:
     weight: !delete  # the default, 1
+    gate: !delete

@@ -33,12 +33,18 @@ losses:
   - {name: triplet, weight: 1.0, margin: 0.5, on: radar}
   - {name: structure_aware, weight: 5.0, teacher: fusion, student: radar, beta: 0.0002,
      decay: sigmoid, decay_epochs: 3}
-# The fusion half of the descriptor weighted 0.25 at retrieval (a sixteenth of its share of
-# every squared distance). In dense fog and snow the fusion half is mostly LiDAR noise; the
-# weight lets the radar half decide there. Training ignores it (one training serves every
-# weight); `study/lrfusionpr_equal` is the paper's descriptor, both halves at weight 1.
+# The fusion half of the descriptor weighted 0.5 at retrieval (a quarter of its share of every
+# squared distance), and 0.125 for a query whose LiDAR looks degraded: the gate compares the
+# query's LiDAR range profile with the database's and lowers the weight (x 0.25) below the
+# database frames' own 1st percentile. In dense fog and snow the fusion half is mostly LiDAR
+# noise: there the radar half decides, as with a fixed weight of 0.25, and in clear weather
+# the fusion half keeps the share of a weight of 0.5 (docs/evaluation.md, "Query gates").
+# Training ignores both (one training serves every weight); `study/lrfusionpr_equal` is the
+# paper's descriptor, both halves at weight 1.
 branches:
-  fusion: {weight: 0.25}
+  fusion:
+    weight: 0.5
+    gate: {sensor: lidar, low: 0.25, percentile: 1}
 # About 3.5 times the quickstart's training tuples per epoch: 3 epochs are about 1.3 times
 # its tuples.
 train:
