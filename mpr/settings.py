@@ -35,6 +35,15 @@ class AugmentSettings:
 
 
 @dataclass(frozen=True)
+class InitFromSettings:
+    """Modules started from another run's weights before the first epoch (``mpr.training.
+    warm_start``); an empty ``checkpoint`` starts none."""
+
+    checkpoint: str = ""
+    modules: tuple[str, ...] = ()  # module paths, e.g. encoders.radar, aggregators.radar
+
+
+@dataclass(frozen=True)
 class TrainSettings:
     """The paper's training procedure; every number is a recipe setting."""
 
@@ -52,6 +61,7 @@ class TrainSettings:
     # start aggregators from the data: "kmeans" (NetVLAD centres from k-means of encoder
     # features on training frames, as the NetVLAD authors do) or "none"
     init_aggregators: Literal["none", "kmeans"] = "none"
+    init_from: InitFromSettings = field(default_factory=InitFromSettings)
     diagnostics: bool = True  # descriptor spread and NetVLAD usage per epoch; collapse warnings
     augment: AugmentSettings = field(default_factory=AugmentSettings)
     validate: bool = True  # validation AR@1 after every epoch (val queries of the train split)

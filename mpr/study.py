@@ -379,6 +379,7 @@ LATE_DEFAULTS: dict[tuple[str, ...], Any] = {
     ("branches", "*", "gate"): None,
     ("eval", "database_rotations"): [],
     ("init",): "global",
+    ("train", "init_from"): {"checkpoint": "", "modules": []},
 }
 
 

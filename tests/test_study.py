@@ -352,14 +352,16 @@ def test_settings_added_later_leave_fingerprints_alone_at_their_defaults() -> No
     full = spec.to_mapping(full=True)
     assert full["eval"]["database_rotations"] == [] and full["branches"]["radar"]["weight"] == 1
     assert full["init"] == "global" and full["branches"]["fusion"]["gate"] is None
-    # the digest such a recipe had before the four settings existed
-    del full["eval"]["database_rotations"], full["init"]
+    assert full["train"]["init_from"] == {"checkpoint": "", "modules": []}
+    # the digest such a recipe had before the five settings existed
+    del full["eval"]["database_rotations"], full["init"], full["train"]["init_from"]
     for branch in full["branches"].values():
         del branch["weight"], branch["gate"]
     before = hashlib.sha256(json.dumps(full, sort_keys=True, default=str).encode())
     assert fingerprint(spec) == before.hexdigest()[:16]
     for change in ("branches.fusion.weight=0.5", "eval.database_rotations=[5.0]",
-                   "init=per_module", "branches.fusion.gate={sensor: lidar}"):
+                   "init=per_module", "branches.fusion.gate={sensor: lidar}",
+                   "train.init_from={checkpoint: x.pt, modules: [encoders.radar]}"):
         changed = load_spec("quickstart/fusion", [change], get_registries())
         assert fingerprint(changed) != fingerprint(spec), change
 

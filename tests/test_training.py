@@ -190,6 +190,33 @@ def test_resume_from_epoch_checkpoint_extends_training(baseline: dict, tmp_path:
     assert same_weights(final, baseline["checkpoint"]["model"])
 
 
+def test_init_from_starts_the_named_modules_once_and_not_on_resume(
+    baseline: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mpr.training import warm_start
+
+    calls: list[tuple[str, tuple[str, ...]]] = []
+    real = warm_start.start_modules_from
+
+    def recording(model: torch.nn.Module, checkpoint: str, modules: tuple[str, ...]) -> int:
+        calls.append((str(checkpoint), tuple(modules)))
+        return real(model, checkpoint, modules)
+
+    monkeypatch.setattr(warm_start, "start_modules_from", recording)
+    source = str(baseline["result"].checkpoint)
+    recipe = toys.recipe(tmp_path, epochs=1)
+    recipe["train"]["init_from"] = {"checkpoint": source, "modules": ["aggregators.radar"]}
+    first = train(spec(recipe), quiet=True)
+    assert calls == [(source, ("aggregators.radar",))]
+    started = load_checkpoint(first.checkpoint)["model"]
+    plain = load_checkpoint(train(spec(toys.recipe(tmp_path / "plain", epochs=1)),
+                                  quiet=True).checkpoint)["model"]
+    assert not same_weights(started, plain)  # the start changed what training made
+    recipe["train"]["epochs"] = 2
+    train(spec(recipe), resume=first.checkpoint, quiet=True)
+    assert len(calls) == 1  # a resumed run keeps its own weights
+
+
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path: Path, store: str) -> None:
     recipe = tracked(toys.recipe(tmp_path, epochs=3), store)
     recipe["losses"][1]["nan_from_epoch"] = 2

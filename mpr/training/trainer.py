@@ -408,6 +408,7 @@ class Trainer:
                 "left out"
             )
         if self.epoch == 0 and self.position is None:
+            self._start_modules()
             self._init_aggregators(tracker)
         monitor = CollapseMonitor(self, tracker) if settings.diagnostics else None
         best = max((h["val.ar1"] for h in self.history if "val.ar1" in h), default=-math.inf)
@@ -459,6 +460,17 @@ class Trainer:
                 if signum:
                     self._stopped(TrainingInterrupted(signum), run_id, last)
         return last
+
+    def _start_modules(self) -> None:
+        """``train.init_from``: copy the named modules from another run's checkpoint."""
+        start = self.settings.init_from
+        if not start.checkpoint:
+            return
+        from .warm_start import start_modules_from
+
+        count = start_modules_from(self.model, start.checkpoint, start.modules)
+        self.reporter.log(f"init_from: {', '.join(start.modules)} ({count} tensors) from "
+                          f"{start.checkpoint}")
 
     def _init_aggregators(self, tracker: Any) -> None:
         """``train.init_aggregators: kmeans``: start every aggregator that supports it from
