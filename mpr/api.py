@@ -125,12 +125,11 @@ class PlaceModel:
         )
         self._runner: Any = None
         self._dims: dict[str, int] | None = None
-        gated = [b for b, branch in spec.branches.items() if branch.gate is not None]
-        if gated:
+        if spec.gates:
             warnings.warn(
-                f"recipe {spec.name}: the query gate of branch(es) {', '.join(gated)} is applied "
-                "by `mpr eval` and `mpr study` only; this model describes every frame with the "
-                "branch weights alone (as an ungated query)", stacklevel=2)
+                f"recipe {spec.name}: the query gate of branch(es) {', '.join(spec.gates)} is "
+                "applied by `mpr eval` and `mpr study` only; this model describes every frame "
+                "with the branch weights alone (as an ungated query)", stacklevel=2)
 
     # ---- what the model reads and gives ---------------------------------------------------
 

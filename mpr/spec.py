@@ -226,6 +226,11 @@ class RunSpec:
         return self.descriptor or tuple(self.branches)
 
     @property
+    def gates(self) -> dict[str, GateSpec]:
+        """{branch: its query gate} of the branches that have one (retrieval only)."""
+        return {b: branch.gate for b, branch in self.branches.items() if branch.gate is not None}
+
+    @property
     def used_sensors(self) -> list[str]:
         """Sensors some branch reads, in branch order (others are never built)."""
         used: list[str] = []

@@ -469,6 +469,7 @@ class SpecBuilder:
         [0, 1], percentile: in (0, 50]}; None (or no key) for no gate."""
         if value is None:
             return None
+        before = len(self.problems)
         if not isinstance(value, dict):
             self.add(path, "must be a mapping {sensor: SENSOR, low: FACTOR, percentile: P}, "
                      f"not {value!r}")
@@ -491,7 +492,7 @@ class SpecBuilder:
             self.add(f"{path}.percentile", f"must be a number above 0 and at most 50 (the "
                      f"share of database frames, in percent, that would count as degraded), "
                      f"not {pct!r}")
-        if any(p.path.startswith(path) for p in self.problems):
+        if len(self.problems) > before:
             return None
         return GateSpec(str(sensor), float(low), float(pct))
 

@@ -71,10 +71,9 @@ def sweep(args: argparse.Namespace) -> dict[str, Any]:
     if args.split not in spec.data.test:
         raise SystemExit(f"--split {args.split!r} is not in data.test; valid: "
                          f"{', '.join(spec.data.test)}")
-    gated = [b for b, branch in spec.branches.items() if branch.gate is not None]
-    if gated:
-        print(f"note: the query gate of {', '.join(gated)} is not applied here: every row is an "
-              "ungated search (mpr eval applies it)", file=sys.stderr)
+    if spec.gates:
+        print(f"note: the query gate of {', '.join(spec.gates)} is not applied here: every row "
+              "is an ungated search (mpr eval applies it)", file=sys.stderr)
     pipeline = DataPipeline(spec, spec.data.test[args.split].to_mapping())
     db_ids = [f.id for f in pipeline.split.database]
     q_ids = [f.id for f in pipeline.split.test_query]

@@ -549,3 +549,27 @@ def test_a_gate_needs_a_polar_sensor_of_a_descriptor_part(world: Path, tmp_path:
     with pytest.raises(RecipeError, match=r"branches\.main\.gate\.sensor.*polar"):
         evaluate(spec(recipe), checkpoint=ckpt, splits=["A"], track=False,
                  output_dir=tmp_path / "cart")
+
+
+def test_a_gate_reads_each_query_rows_profiles_once_for_both_precisions(
+    world: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import importlib
+
+    evaluate_module = importlib.import_module("mpr.evaluation.evaluate")
+    calls: list[int] = []
+    real = evaluate_module.sensor_profiles
+
+    def counting(source: Any, sensor: str, ids: list[str]) -> np.ndarray:
+        calls.append(len(ids))
+        return real(source, sensor, ids)
+
+    monkeypatch.setattr(evaluate_module, "sensor_profiles", counting)
+    recipe = two_part_recipe(world, tmp_path)
+    recipe["branches"]["main"]["gate"] = {"sensor": "lidar", "low": 0}
+    ckpt = checkpoint_for(recipe, tmp_path / "two.pt")
+    report = evaluate(spec(recipe), checkpoint=ckpt, splits=["A"], compare_precision=True,
+                      track=False, output_dir=tmp_path / "both")
+    assert {r.precision for r in report.results} == {"fp32", "bf16"}
+    assert calls == [11]  # the clear queries, searched at fp32 and at bf16
+    assert "A queries (bf16): 9.1% of the queries gated (main weight x 0)" in report.notes

@@ -182,9 +182,8 @@ def evaluate(
             retriever=chosen_retriever(settings),
         )
         db_ids: dict[str, list[str]] = {}
-        gated = any(b.gate is not None for b in spec.branches.values())
         # a gate reads the queries' images again: keep rendered views for it
-        with folder.open(), shared_views() if gated else contextlib.nullcontext():
+        with folder.open(), shared_views() if spec.gates else contextlib.nullcontext():
             for label, config in tests.items():
                 pipeline = pipelines.pop(label, None)
                 if pipeline is None:
@@ -291,6 +290,15 @@ def _evaluate_split(
 
     retriever = build_retriever(spec.registries, chosen_retriever(settings))
     gates, columns = fit_gates(spec, pipeline, model, db_ids, device)
+    profiles: dict[tuple[str, str], np.ndarray] = {}
+
+    def query_profiles(what: str, source: Any, sensor: str) -> np.ndarray:
+        """The range profiles of ``sensor``'s images of the queries ``what`` (a variant's),
+        read once for every precision that searches them."""
+        if (what, sensor) not in profiles:
+            profiles[what, sensor] = sensor_profiles(source, sensor, q_ids)
+        return profiles[what, sensor]
+
     turns, turn_notes = database_turns(settings, pipeline.renderer)
     report.notes.extend(n for n in turn_notes if n not in report.notes)
     copies = 1 + len(turns)
@@ -308,12 +316,12 @@ def _evaluate_split(
             what = "queries" if variant.clear else f"queries {variant.label}"
             q_desc = descriptors(source, q_ids, what + suffix, prec)
             if gates:
-                shares = apply_gates(q_desc, gates, columns,
-                                     functools.partial(sensor_profiles, source, ids=q_ids))
+                shares = apply_gates(q_desc, gates, columns, functools.partial(
+                    query_profiles, what, source))
                 report.notes.extend(
-                    f"{label} {what}{suffix}: {share:.1%} of the queries gated "
+                    f"{label} {what}{suffix}: {shares[g.branch]:.1%} of the queries gated "
                     f"({g.branch} weight x {g.spec.low:g})"
-                    for g, share in zip(gates, shares.values(), strict=True) if share > 0)
+                    for g in gates if shares[g.branch] > 0)
             found = retriever.search(db_desc, q_desc, k * copies)
             if copies > 1:
                 found = merge_copies(found, len(db_ids), k)

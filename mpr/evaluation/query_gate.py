@@ -119,7 +119,7 @@ def fit_gates(spec: Any, pipeline: Any, model: Any, db_ids: Sequence[str],
     unturned), and the columns of every descriptor part; ([], {}) without gates."""
     from ..inference import compute_branch_descriptors
 
-    wanted = {b: branch.gate for b, branch in spec.branches.items() if branch.gate is not None}
+    wanted = spec.gates
     if not wanted:
         return [], {}
     parts = list(spec.descriptor_parts)

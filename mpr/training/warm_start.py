@@ -40,9 +40,7 @@ def start_modules_from(model: torch.nn.Module, checkpoint: str | Path,
     path = Path(checkpoint)
     if not path.is_file():
         raise RecipeError(f"{KEY}.checkpoint: no file {path}")
-    source = load_checkpoint(path).get("model")
-    if not isinstance(source, Mapping):
-        raise RecipeError(f"{KEY}.checkpoint: {path} holds no model weights")
+    source = load_checkpoint(path)["model"]  # checked: a mapping of names to tensors
     target = model.state_dict()
     copied: dict[str, torch.Tensor] = {}
     for module in modules:
